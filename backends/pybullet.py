@@ -334,16 +334,6 @@ class PybulletChain(Backend):
 
 # ----------------------------------------------------------------------------- FEM soft body
 
-ACTUATION_UNSUPPORTED = (
-    "pybullet_fem cannot impose the actuator's bending moment in the deformable world: "
-    "applyExternalForce on soft-body nodes has no effect and loadSoftBody has no pressure or rest-shape "
-    "input; a rigid cap anchored to the tip nodes (createSoftBodyAnchor) and driven by a torque diverged "
-    "within 3-20 steps, even with zero torque (tried: floating multibody, maximal-coordinate rigid body and "
-    "a planar x/z/pitch fixed-base multibody as the cap; cap mass 5-200 % of the finger, cap inertia x1 to "
-    "x1e4; dt 1e-3 and 1e-4 s; the model scaled x10 in length; bullet3 issues #4070 and #3044 report the "
-    "same anchor instability); a torque-driven rigid fork gripping the tip by contact did not hold it")
-
-
 def strip_tet_mesh(length: float, width: float, thickness: float, nx: int, ny: int, nz: int):
     """Structured tetrahedral mesh of the strip [0, L] x [-b/2, b/2] x [-h/2, h/2].
 
@@ -377,32 +367,39 @@ def write_vtk(path: str, points: np.ndarray, tets: np.ndarray) -> None:
         f.write("\n".join(lines) + "\n")
 
 
-def is_actuated(scenario) -> bool:
-    """True if the actuator's moment is nonzero at some time (schedules are piecewise linear, so
-    their knots decide)."""
-    act = model.Actuation(scenario)
-    times = (scenario.actuator.pressure or scenario.actuator.moment)[0]
-    if act.prescribed:
-        return any(act.prescribed(t) != 0.0 for t in times)
-    return any(act.membrane_pressure(t) > 0.0 for t in times)
+def pitch(p, orientation) -> float:
+    """Rotation about +y [rad] in (-pi, pi] of a quaternion: the angle from +x toward -z of its x axis."""
+    r = p.getMatrixFromQuaternion(orientation)
+    return math.atan2(-r[6], r[0])
 
 
 class PybulletFem(Backend):
     """Linear tetrahedra with Bullet's Neo-Hookean FEM (deformable world); base nodes anchored.
 
-    Only unactuated cases run (gravity and buoyancy sag, resting on obstacles): see
-    ACTUATION_UNSUPPORTED. Kelvin–Voigt damping is Bullet's stiffness-proportional Neo-Hookean
-    damping with coefficient c / EI [s], which gives the bending viscosity c of the guide.
+    The tip face's nodes are anchored to a rigid cap (createSoftBodyAnchor) that carries the couple
+    M(t, theta) - (c / L) theta_dot about +y. A couple at the free end is the same uniform internal
+    moment along the finger as the actuator's, whatever the other loads; -(c / L) theta_dot is the
+    Kelvin–Voigt moment c kappa_dot of a uniform bend. Bullet's own Neo-Hookean damping stays off:
+    with the cap it made the tip oscillation grow and the contact reactions miss the weight they
+    carry. The cap is a device, not finger: it collides with nothing, its weight is cancelled each
+    step, and its mass only adds tip inertia. Bullet couples anchors to a rigid body explicitly, so
+    the step is `cfl` times the time a pressure wave needs to cross the smallest element.
+
+    Obstacles are dynamic boxes held by fixed constraints: the constraint's force minus the box's
+    weight is the force of the finger on it (getContactPoints gives no usable force for soft bodies).
     """
 
     requires = ("pybullet",)
     settings_schema = {
         "elements_length": Integer(20, "hexahedra along the length (6 tets each)", ge=1),
-        "elements_width": Integer(2, "hexahedra across the width", ge=1),
+        "elements_width": Integer(1, "hexahedra across the width", ge=1),
         "elements_thickness": Integer(2, "hexahedra through the thickness", ge=1),
-        "dt": Quantity(1e-3, "time step (5e-3 s diverged on the 20x2x2 mesh)", units.TIME, gt=0),
+        "cfl": Quantity(0.5, "time step as a multiple of h_min / c_p, the smallest element edge over the "
+                        "P-wave speed (the cap's anchors diverged at 1.0 and 1.5 on 10x1x1)", units.NONE, gt=0),
+        "cap_mass": Quantity(0.25, "mass of the rigid tip cap as a fraction of the finger's (tip inertia only: "
+                             "its weight is cancelled)", units.NONE, gt=0),
     }
-    quick_settings = {"elements_length": 10, "elements_width": 1, "elements_thickness": 1}
+    quick_settings = {"elements_length": 5, "elements_thickness": 1}
 
     @classmethod
     def version(cls) -> str:
@@ -410,32 +407,39 @@ class PybulletFem(Backend):
 
     def build(self) -> None:
         sc = self.scenario
-        if is_actuated(sc):
-            raise Unsupported(ACTUATION_UNSUPPORTED)
         if sc.fluid_loads_matter:
             raise Unsupported(f"pybullet_fem: drag and added mass of the {sc.environment.medium} cannot be applied "
-                              "to soft-body nodes (applyExternalForce has no effect on them); buoyancy alone "
-                              "would be reduced gravity")
+                              "to soft-body nodes (applyExternalForce has no effect on them in the deformable "
+                              "world); buoyancy alone would be reduced gravity")
         f = sc.finger
         shape = (self.settings["elements_length"], self.settings["elements_width"], self.settings["elements_thickness"])
         self.points, tets = strip_tet_mesh(f.length, f.width, f.thickness, *shape)
+        self.actuation = model.Actuation(sc)
+        h_min = min(f.length / shape[0], f.width / shape[1], f.thickness / shape[2])
+        nu = f.poisson_ratio
+        c_p = math.sqrt(f.youngs_modulus * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) / f.density)
+        self.dt = self.settings["cfl"] * h_min / c_p
         self.p, self.cid = _connect()
         p, cid = self.p, self.cid
         p.resetSimulation(p.RESET_USE_DEFORMABLE_WORLD, physicsClientId=cid)
-        p.setTimeStep(self.settings["dt"], physicsClientId=cid)
+        p.setTimeStep(self.dt, physicsClientId=cid)
         # buoyancy as reduced gravity: the medium's weight share is taken off every node's load
-        g = model.net_weight_per_length(sc) / f.mass_per_length
-        p.setGravity(*g, physicsClientId=cid)
+        self.g = model.net_weight_per_length(sc) / f.mass_per_length
+        p.setGravity(*self.g, physicsClientId=cid)
         self.body = self._load_soft_body(f, tets)
-        self.boxes = _add_boxes(p, cid, sc)
+        self.cap = self._make_cap(f)
+        self.theta = 0.0
+        self.tip_damper = f.bending_viscosity / f.length  # [N*m*s]
+        self.boxes, self.holds, self.box_mass = self._held_boxes()
         self._stations(shape)
         self.notes.append(f"{len(tets)} linear tets ({shape[0]}x{shape[1]}x{shape[2]} hexahedra x 6), "
-                          f"{len(self.points)} nodes; linear tets lock in bending (too stiff when coarse)")
-        self.notes.append("Neo-Hookean mu = E/(2(1+nu)), lambda = E nu/((1+nu)(1-2nu)); damping c/EI "
-                          f"= {f.bending_viscosity / f.bending_stiffness:.4g} s (stiffness-proportional)")
+                          f"{len(self.points)} nodes, dt = {self.dt:.3g} s; linear tets lock in bending "
+                          "(far too stiff when coarse, more so at nu near 0.5)")
+        self.notes.append("Neo-Hookean mu = E/(2(1+nu)), lambda = E nu/((1+nu)(1-2nu)), every node the same mass; "
+                          "actuator moment and bending damping c/L * theta_dot as a couple on a rigid cap anchored "
+                          f"to the tip face (cap mass {self.settings['cap_mass']:g} x the finger's, weight cancelled)")
         if self.boxes:
-            self.notes.append("contact force not reported: getContactPoints on soft bodies returns normal "
-                              "forces of 1 and positions as normals (REFERENCE.md)")
+            self.notes.append("contact force: reaction of the fixed constraints holding the boxes, minus their weight")
 
     def _load_soft_body(self, f, tets) -> int:
         """Write the mesh to a temporary .vtk, load it as a Neo-Hookean body and anchor the x = 0 nodes."""
@@ -446,8 +450,7 @@ class PybulletFem(Backend):
         E, nu = f.youngs_modulus, f.poisson_ratio
         body = p.loadSoftBody(path, basePosition=[0, 0, 0], scale=1.0, mass=f.mass_per_length * f.length,
                               useNeoHookean=1, NeoHookeanMu=E / (2 * (1 + nu)),
-                              NeoHookeanLambda=E * nu / ((1 + nu) * (1 - 2 * nu)),
-                              NeoHookeanDamping=f.bending_viscosity / f.bending_stiffness,
+                              NeoHookeanLambda=E * nu / ((1 + nu) * (1 - 2 * nu)), NeoHookeanDamping=0.0,
                               collisionMargin=f.thickness / 20, useSelfCollision=0,
                               frictionCoeff=max((ob.friction for ob in self.scenario.obstacles), default=0.0),
                               physicsClientId=cid)
@@ -458,6 +461,34 @@ class PybulletFem(Backend):
             p.createSoftBodyAnchor(body, int(i), -1, -1, physicsClientId=cid)
         return body
 
+    def _make_cap(self, f) -> int:
+        """A rigid h x b x h box just beyond the tip, anchored to every tip-face node, colliding with nothing."""
+        p, cid = self.p, self.cid
+        self.cap_mass = self.settings["cap_mass"] * f.mass_per_length * f.length
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[f.thickness / 2, f.width / 2, f.thickness / 2],
+                                       physicsClientId=cid)
+        cap = p.createMultiBody(self.cap_mass, shape, -1, [f.length + f.thickness / 2, 0, 0], [0, 0, 0, 1],
+                                physicsClientId=cid)
+        p.setCollisionFilterGroupMask(cap, -1, 0, 0, physicsClientId=cid)
+        p.setCollisionFilterPair(self.body, cap, -1, -1, 0, physicsClientId=cid)
+        for i in np.flatnonzero(self.points[:, 0] >= f.length - 1e-12):
+            p.createSoftBodyAnchor(self.body, int(i), cap, -1, physicsClientId=cid)
+        return cap
+
+    def _held_boxes(self):
+        """Obstacles as dynamic boxes held in place by fixed constraints, whose force can be read."""
+        p, cid, sc = self.p, self.cid, self.scenario
+        mass = sc.finger.mass_per_length * sc.finger.length  # its weight is subtracted: keep it small
+        boxes, holds = [], []
+        for ob in sc.obstacles:
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in ob.size], physicsClientId=cid)
+            body = p.createMultiBody(mass, shape, -1, list(ob.position), [0, 0, 0, 1], physicsClientId=cid)
+            p.changeDynamics(body, -1, lateralFriction=ob.friction, restitution=0.0, physicsClientId=cid)
+            holds.append(p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
+                                            list(ob.position), physicsClientId=cid))
+            boxes.append(body)
+        return boxes, holds, mass
+
     def _nodes_of(self, body) -> np.ndarray:
         data = self.p.getMeshData(body, -1, flags=self.p.MESH_DATA_SIMULATION_MESH, physicsClientId=self.cid)
         return np.asarray(data[1], float)
@@ -467,24 +498,36 @@ class PybulletFem(Backend):
         nx, ny, nz = shape
         self.s = np.linspace(0, self.scenario.finger.length, nx + 1)
         self.section = np.arange(self.points.shape[0]).reshape(nx + 1, (ny + 1) * (nz + 1))
-        tip = self.section[-1].reshape(ny + 1, nz + 1)
-        self.tip_bottom, self.tip_top = tip[:, 0], tip[:, -1]
 
     def advance(self, t_s: float) -> None:
-        dt, p, cid = self.settings["dt"], self.p, self.cid
+        dt, p, cid, cap = self.dt, self.p, self.cid, self.cap
         target = int(round(t_s / dt))
+        lift = [-self.cap_mass * g for g in self.g]
+        moment = self.actuation.moment
         while self.steps < target:
+            position, orientation = p.getBasePositionAndOrientation(cap, physicsClientId=cid)
+            turn = pitch(p, orientation) - self.theta
+            self.theta += turn - 2 * math.pi * round(turn / (2 * math.pi))  # unwrapped past +-180 deg
+            rate = p.getBaseVelocity(cap, physicsClientId=cid)[1][1]
+            couple = moment(self.steps * dt, self.theta) - self.tip_damper * rate
+            p.applyExternalTorque(cap, -1, [0.0, couple, 0.0], p.WORLD_FRAME, physicsClientId=cid)
+            p.applyExternalForce(cap, -1, lift, position, p.WORLD_FRAME, physicsClientId=cid)
             p.stepSimulation(physicsClientId=cid)
             self.steps += 1
 
+    def _box_force(self) -> np.ndarray:
+        """Net force of the finger on the boxes [N]: minus the holding forces, minus the boxes' weight."""
+        held = sum(np.asarray(self.p.getConstraintState(c, physicsClientId=self.cid)[:3]) for c in self.holds)
+        return -held - len(self.boxes) * self.box_mass * self.g  # the world gravity set in build
+
     def observe(self) -> Observation:
         nodes = self._nodes_of(self.body)
-        if not np.all(np.isfinite(nodes)):
-            raise RuntimeError(f"soft body diverged at t = {self.steps * self.settings['dt']:g} s")
+        # a finger clamped at the origin cannot reach beyond twice its length: anything else is a blow-up
+        if not np.all(np.isfinite(nodes)) or np.abs(nodes).max() > 2 * self.scenario.finger.length:
+            raise RuntimeError(f"soft body diverged at t = {self.steps * self.dt:g} s (dt = {self.dt:.3g} s)")
         centre = nodes[self.section].mean(axis=1)
-        across = nodes[self.tip_top].mean(axis=0) - nodes[self.tip_bottom].mean(axis=0)
-        tip_angle = math.atan2(across[0], across[2])  # the tip face's thickness direction is (sin, cos) theta
-        return Observation(self.s.copy(), centre[:, 0], centre[:, 2], tip_angle, None)
+        force = self._box_force() if self.boxes else None
+        return Observation(self.s.copy(), centre[:, 0], centre[:, 2], self.theta, force)
 
     def close(self) -> None:
         if getattr(self, "cid", None) is not None:

@@ -1,5 +1,5 @@
 """PyBullet backends against independent values: the circular arc kappa = M / EI, a propped
-cantilever's prop force 3 M / (2 L), the small-deflection sag w L^4 / (8 EI), the first cantilever
+cantilever's prop force 3 M / (2 L) and 3 w L / 8, the small-deflection sag w L^4 / (8 EI), the first cantilever
 frequency with and without added mass, and Bullet's own mass matrix."""
 import math
 import tomllib
@@ -213,17 +213,44 @@ def test_fem_mesh_volume_and_conformity():
     assert np.all(count <= 2) and np.sum(count == 1) == boundary
 
 
-def test_fem_actuated_and_fluid_cases_unsupported():
-    for sc in (scenario(), scenario(M=0.0, medium="fresh_water")):
-        b = registry.load_class("pybullet_fem")(sc, registry.check_settings("pybullet_fem", {}, Problems("t")))
-        with pytest.raises(Unsupported):
-            b.build()
+def test_fem_fluid_loads_unsupported():
+    sc = scenario(M=0.0, medium="fresh_water")
+    b = registry.load_class("pybullet_fem")(sc, registry.check_settings("pybullet_fem", {}, Problems("t")))
+    with pytest.raises(Unsupported, match="drag and added mass"):
+        b.build()
+
+
+def circle_fit(x, z):
+    """Radius [m] and largest distance of the points from their least-squares circle [m]."""
+    a = np.column_stack([x, z, np.ones_like(x)])
+    cx, cz, c = np.linalg.lstsq(a, x**2 + z**2, rcond=None)[0]
+    r = math.sqrt(c + cx**2 / 4 + cz**2 / 4)
+    return r, float(np.abs(np.hypot(x - cx / 2, z - cz / 2) - r).max())
+
+
+def test_fem_tip_couple_bends_a_circular_arc_locked_stiff():
+    # the cap's couple is a uniform moment: the centreline is an arc of curvature theta / L; linear
+    # tets lock, so theta stays below M L / EI and grows under refinement
+    sc = scenario(M=5.0, zeta=1.0, T=0.4, dt_out=0.1)
+    f = sc.finger
+    arc = 5e-3 * f.length / f.bending_stiffness
+    angles = []
+    for nx in (5, 10):
+        b = make("pybullet_fem", sc, elements_length=nx, elements_thickness=1)
+        tips, obs = history(b, sc)
+        b.close()
+        assert abs(tips[-1] - tips[-2]) < 0.1 * tips[-1], "settled (the locked mode is lightly damped)"
+        r, residual = circle_fit(obs.x_m, obs.z_m)
+        assert residual < 1e-3 * f.length
+        assert f.length / r == pytest.approx(tips[-1], rel=0.05)
+        angles.append(tips[-1])
+    assert 0 < angles[0] < angles[1] < arc
 
 
 def test_fem_sag_stiffens_less_when_refined():
     # linear tets lock in bending: the sag grows toward the elastica's under refinement, from below
-    sc = scenario(M=0.0, g="[0, 0, -9.81]", T=0.15, dt_out=0.05)
-    ref = model.equilibrium(sc, 0.15).z[-1]
+    sc = scenario(M=0.0, g="[0, 0, -9.81]", T=0.3, dt_out=0.1)
+    ref = model.equilibrium(sc, 0.3).z[-1]
     sags = []
     for shape in ((5, 1, 1), (10, 1, 2)):
         b = make("pybullet_fem", sc, elements_length=shape[0], elements_width=shape[1], elements_thickness=shape[2])
@@ -232,3 +259,33 @@ def test_fem_sag_stiffens_less_when_refined():
         assert obs.s_m[-1] == pytest.approx(sc.finger.length) and obs.contact_force_n is None
         sags.append(obs.z_m[-1])
     assert ref < sags[1] < sags[0] < 0
+
+
+@pytest.mark.parametrize("load", ["tip couple", "weight"])
+def test_fem_propped_tip_force(load):
+    # a cantilever whose tip rests on a support carries R = 3 M / (2 L) under a tip couple M and 3 w L / 8
+    # under its weight w per length, whatever its (uniform) stiffness, so locking leaves R alone; the
+    # support's top sits one collision margin below the finger
+    L, h, M = 0.1, 0.006, 5e-3
+    top = -h / 2 - h / 20
+    box = f"""
+[[obstacles]]
+shape = "box"
+size = ["2.5 mm", "40 mm", "20 mm"]
+position = ["{L * 1e3} mm", "0 mm", "{(top - 0.01) * 1e3} mm"]
+friction = 0.0
+"""
+    if load == "tip couple":
+        sc = scenario(box, M=M * 1e3, zeta=1.0, T=0.6, dt_out=0.1)
+        expected = 3 * M / (2 * L)
+    else:
+        sc = scenario(box, M=0.0, g="[0, 0, -9.81]", zeta=1.0, T=0.6, dt_out=0.1)
+        expected = 3 * sc.finger.mass_per_length * 9.81 * L / 8
+    b = make("pybullet_fem", sc, elements_length=10, elements_thickness=1)
+    _, obs = history(b, sc)
+    b.close()
+    assert abs(obs.z_m[-1]) < 1e-5, "the support holds the tip"
+    force = obs.contact_force_n
+    # measured -5 % (tip couple; FEM shear and locking) and +5 % (weight; Bullet's equal node masses)
+    assert force[2] == pytest.approx(-expected, rel=0.1)
+    assert abs(force[0]) < 1e-3 * abs(force[2])
