@@ -4,8 +4,9 @@
     .venv/bin/python benchmarks/pybullet_convergence.py --quick    # smaller sweep, no doc written
 
 Chain: errors against the elastica reference (`model.equilibrium` at the final time) of the three
-shipped scenarios for 5-80 links, and a time-step sweep; FEM: the gravity sag of the default finger
-(the only case it runs) for five meshes. Speed: steps/s and real-time factor of the `advance` calls
+shipped scenarios for 5-80 links, and a time-step sweep; FEM: a uniform moment against the circular
+arc (five meshes, two more time steps, two more Poisson ratios), the two in-air shipped scenarios and
+the gravity sag of the default finger. Speed: steps/s and real-time factor of the `advance` calls
 (setup apart), and the adapter against bare PyBullet loops on the same model.
 """
 from __future__ import annotations
@@ -28,6 +29,8 @@ from trhbench.backends import registry  # noqa: E402
 from trhbench.fields import Problems  # noqa: E402
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "pybullet.md"
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+FEM_MESHES = [(5, 1, 1), (10, 1, 1), (20, 1, 2), (20, 2, 2), (30, 2, 3)]
 SAG = """
 id = "gravity_sag-v1"
 [actuator]
@@ -135,12 +138,12 @@ def bare_loops(n: int, dt: float, steps: int) -> dict:
     return {"links": n, "adapter": adapter, "bare": bare, "somo": somo}
 
 
-def fem_meshes(meshes, dt) -> list[dict]:
+def fem_meshes(meshes) -> list[dict]:
     sc = spec.from_dict(tomllib.loads(SAG))
     ref = model.equilibrium(sc, sc.simulation.duration)
     rows = []
     for nx, ny, nz in meshes:
-        settings = {"elements_length": nx, "elements_width": ny, "elements_thickness": nz, "dt": dt}
+        settings = {"elements_length": nx, "elements_width": ny, "elements_thickness": nz}
         b, obs, setup, wall = simulate("pybullet_fem", sc, settings)
         rows.append({"mesh": f"{nx}x{ny}x{nz}", "tets": 6 * nx * ny * nz, "setup": setup, "steps_s": b.steps / wall,
                      "rtf": sc.simulation.duration / wall, "sag_ratio": obs.z_m[-1] / ref.z[-1],
@@ -150,20 +153,97 @@ def fem_meshes(meshes, dt) -> list[dict]:
     return rows, ref
 
 
-def fem_bare(nx, ny, nz, dt, steps) -> dict:
-    sc = spec.from_dict(tomllib.loads(SAG))
-    settings = {"elements_length": nx, "elements_width": ny, "elements_thickness": nz, "dt": dt}
+ARC = """
+id = "fem_arc-v1"
+[finger]
+damping_ratio = 1.0
+poisson_ratio = {nu}
+[actuator]
+model = "constant_moment"
+moment = {{ times = [0.0, 0.2, 0.6], values = ["0 mN*m", "17 mN*m", "17 mN*m"] }}
+[environment]
+gravity = [0, 0, 0]
+[simulation]
+duration = "0.6 s"
+output_interval = "50 ms"
+"""
+
+
+def arc_residual(x, z) -> float:
+    """Largest distance of the points from their least-squares circle (Kasa fit) [m]."""
+    a = np.column_stack([x, z, np.ones_like(x)])
+    cx, cz, c = np.linalg.lstsq(a, x**2 + z**2, rcond=None)[0]
+    r = math.sqrt(c + cx**2 / 4 + cz**2 / 4)
+    return float(np.abs(np.hypot(x - cx / 2, z - cz / 2) - r).max())
+
+
+def fem_run(sc, mesh, cfl) -> tuple:
+    """One FEM case; (backend, observation, setup, wall) or a row saying it diverged."""
+    nx, ny, nz = mesh
+    settings = {"elements_length": nx, "elements_width": ny, "elements_thickness": nz, "cfl": cfl}
+    row = {"mesh": f"{nx}x{ny}x{nz}", "tets": 6 * nx * ny * nz, "cfl": cfl}
+    try:
+        b, obs, setup, wall = simulate("pybullet_fem", sc, settings)
+    except RuntimeError as exc:
+        print(row, exc, flush=True)
+        return None, {**row, "failed": str(exc)}
+    return (b, obs, setup, wall), {**row, "dt": b.dt, "setup": setup, "steps_s": b.steps / wall,
+                                   "rtf": sc.simulation.duration / wall}
+
+
+def fem_arc(runs) -> list[dict]:
+    """Uniform moment M = 17 mN*m (a 90 deg arc), no gravity, damping ratio 1: tip angle against the arc
+    M L / EI, arc-ness of the shape, stretch of the centreline; `runs` are (mesh, cfl, poisson ratio)."""
+    rows = []
+    for mesh, cfl, nu in runs:
+        sc = spec.from_dict(tomllib.loads(ARC.format(nu=nu)))
+        arc = model.Actuation(sc).moment(sc.simulation.duration, 0.0) * sc.finger.length / sc.finger.bending_stiffness
+        done, row = fem_run(sc, mesh, cfl)
+        row["nu"] = nu
+        if done:
+            obs = done[1]
+            row.update(ratio=obs.tip_angle_rad / arc, tip_angle=100 * (obs.tip_angle_rad / arc - 1),
+                       arc_res=100 * arc_residual(obs.x_m, obs.z_m) / sc.finger.length,
+                       stretch=100 * (np.hypot(np.diff(obs.x_m), np.diff(obs.z_m)).sum() / sc.finger.length - 1))
+        rows.append(row)
+        print(rows[-1], flush=True)
+    return rows
+
+
+def fem_scenarios(names, runs) -> list[dict]:
+    """The shipped (actuated, in-air) scenarios on the FEM: errors against the reference."""
+    rows = []
+    for name in names:
+        sc = spec.load(SCENARIOS / f"{name}.toml")
+        ref = model.equilibrium(sc, sc.simulation.duration)
+        for mesh, cfl in runs:
+            done, row = fem_run(sc, mesh, cfl)
+            row["scenario"] = name
+            if done:
+                obs = done[1]
+                row.update(errors(sc, obs, ref))
+                if obs.contact_force_n is not None:
+                    row["force_n"] = float(np.linalg.norm(obs.contact_force_n))
+                    row["force_ref_n"] = float(np.linalg.norm(ref.contact_force))
+            rows.append(row)
+            print(rows[-1], flush=True)
+    return rows
+
+
+def fem_bare(sc, settings, steps) -> dict:
+    """Steps/s of the adapter's `advance` and of a bare stepSimulation loop on the same built model."""
     b = registry.load_class("pybullet_fem")(sc, registry.check_settings("pybullet_fem", settings, Problems("b")))
     b.build()
     t0 = time.perf_counter()
-    b.advance(steps * dt)
+    b.advance(steps * b.dt)
     adapter = steps / (time.perf_counter() - t0)
     t0 = time.perf_counter()
     for _ in range(steps):
         b.p.stepSimulation(physicsClientId=b.cid)
     bare = steps / (time.perf_counter() - t0)
     b.close()
-    return {"mesh": f"{nx}x{ny}x{nz}", "adapter": adapter, "bare": bare}
+    mesh = "x".join(str(settings[k]) for k in ("elements_length", "elements_width", "elements_thickness"))
+    return {"mesh": mesh, "scenario": sc.id, "adapter": adapter, "bare": bare, "ratio": adapter / bare}
 
 
 def table(rows, cols) -> list[str]:
@@ -174,7 +254,7 @@ def table(rows, cols) -> list[str]:
 
 
 def fmt(row, key) -> str:
-    if "failed" in row and key not in ("scenario", "links", "dt"):
+    if "failed" in row and key not in ("scenario", "links", "dt", "mesh", "tets", "cfl", "nu"):
         return "diverged" if key == "tip_angle" else ""
     v = row.get(key, "")
     if isinstance(v, float):
@@ -187,7 +267,8 @@ CHAIN_COLS = [("scenario", "scenario"), ("links", "links"), ("dt [s]", "dt"), ("
               ("steps/s", "steps_s"), ("real-time factor", "rtf"), ("setup [s]", "setup")]
 
 
-def write_doc(links_rows, dt_rows, bare_rows, fem_rows, fem_ref, fem_bare_row, elapsed) -> None:
+def write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_rows, fem_ref, fem_bare_rows,
+              elapsed) -> None:
     import pybullet  # noqa: F401 (version below)
     from importlib.metadata import version
 
@@ -207,14 +288,26 @@ def write_doc(links_rows, dt_rows, bare_rows, fem_rows, fem_ref, fem_bare_row, e
                    [("links", "links"), ("adapter", "adapter"), ("bare stepSimulation", "bare"),
                     ("SoMo loop (read, explicit springs, set, step)", "somo"), ("adapter / bare", "ratio_bare"),
                     ("adapter / SoMo loop", "ratio_somo")])
-    lines += ["", f"### pybullet_fem: gravity sag of the default finger (reference tip z = {fem_ref.z[-1] * 1e3:.2f} mm, "
-              f"tip angle {math.degrees(fem_ref.tip_angle):.2f} deg)", ""]
+    lines += ["", "### pybullet_fem: uniform moment M = 17 mN*m (arc M L / EI = 90.2 deg), no gravity, damping ratio 1", ""]
+    lines += table(fem_arc_rows, [("mesh (hexahedra x 6 tets)", "mesh"), ("tets", "tets"), ("nu", "nu"), ("cfl", "cfl"),
+                                  ("dt [s]", "dt"), ("tip angle / arc", "ratio"), ("tip angle err [%]", "tip_angle"),
+                                  ("arc residual [% L]", "arc_res"), ("centreline stretch [%]", "stretch"),
+                                  ("steps/s", "steps_s"), ("real-time factor", "rtf"), ("setup [s]", "setup")])
+    lines += ["", "### pybullet_fem: shipped scenarios (errors against `model.equilibrium` at the final time)", ""]
+    lines += table(fem_scen_rows, [("scenario", "scenario"), ("mesh", "mesh"), ("dt [s]", "dt"),
+                                   ("tip angle err [%]", "tip_angle"), ("tip pos err [% L]", "tip_pos"),
+                                   ("curvature err [% max]", "curvature"), ("force [N]", "force_n"),
+                                   ("reference force [N]", "force_ref_n"), ("steps/s", "steps_s"),
+                                   ("real-time factor", "rtf"), ("setup [s]", "setup")])
+    lines += ["", f"### pybullet_fem: gravity sag of the default finger, unactuated (reference "
+              f"tip z = {fem_ref.z[-1] * 1e3:.2f} mm, tip angle {math.degrees(fem_ref.tip_angle):.2f} deg)", ""]
     lines += table(fem_rows, [("mesh (hexahedra x 6 tets)", "mesh"), ("tets", "tets"), ("sag / reference", "sag_ratio"),
                               ("tip angle err [%]", "tip_angle"), ("tip pos err [% L]", "tip_pos"),
                               ("steps/s", "steps_s"), ("real-time factor", "rtf"), ("setup [s]", "setup")])
-    r = fem_bare_row
-    lines += ["", f"FEM adapter against a bare stepSimulation loop ({r['mesh']}): {r['adapter']:.0f} vs {r['bare']:.0f} "
-              f"steps/s (ratio {r['adapter'] / r['bare']:.2f}; `advance` is that loop).", ""]
+    lines += ["", "### pybullet_fem: adapter against a bare stepSimulation loop on the same model (steps/s in one run)", ""]
+    lines += table(fem_bare_rows, [("mesh", "mesh"), ("scenario", "scenario"), ("adapter", "adapter"),
+                                   ("bare stepSimulation", "bare"), ("adapter / bare", "ratio")])
+    lines += [""]
     DOC.parent.mkdir(parents=True, exist_ok=True)
     DOC.write_text("\n".join(lines), encoding="utf-8")
 
@@ -228,15 +321,23 @@ def main() -> None:
     if args.quick:
         chain_links(names[:1], [5, 10], 1e-3)
         print(bare_loops(10, 1e-3, 300))
-        fem_meshes([(5, 1, 1)], 1e-3)
+        fem_meshes([(5, 1, 1)])
+        fem_arc([((5, 1, 1), 0.5, 0.45)])
         return
     links_rows = chain_links(names, [5, 10, 20, 40, 80], 1e-3)
     links_rows += chain_links(["grasp_cube"], [80], 5e-4)  # the tip impact needs a shorter step on 1.25 mm links
     dt_rows = chain_dt(names, 10, [5e-4, 1e-3, 2e-3, 5e-3])
     bare_rows = [bare_loops(n, 1e-3, 1000) for n in (5, 10, 20, 40, 80)]
-    fem_rows, fem_ref = fem_meshes([(5, 1, 1), (10, 1, 1), (20, 1, 2), (20, 2, 2), (30, 2, 3)], 1e-3)
-    fem_bare_row = fem_bare(20, 2, 2, 1e-3, 200)
-    write_doc(links_rows, dt_rows, bare_rows, fem_rows, fem_ref, fem_bare_row, time.perf_counter() - t0)
+    fem_arc_rows = fem_arc([(m, 0.5, 0.45) for m in FEM_MESHES] + [((10, 1, 1), c, 0.45) for c in (0.25, 1.0)]
+                           + [((10, 1, 1), 0.5, nu) for nu in (0.3, 0.2)])
+    fem_scen_rows = fem_scenarios(names[:2], [((5, 1, 1), 0.5), ((10, 1, 1), 0.5), ((20, 1, 2), 0.5), ((30, 2, 3), 0.5)])
+    fem_rows, fem_ref = fem_meshes(FEM_MESHES)
+    arc = spec.from_dict(tomllib.loads(ARC.format(nu=0.45)))
+    sag = spec.from_dict(tomllib.loads(SAG))
+    fem_bare_rows = [fem_bare(sc, {"elements_length": nx, "elements_width": ny, "elements_thickness": nz}, steps)
+                     for sc, (nx, ny, nz), steps in ((arc, (10, 1, 1), 20000), (arc, (20, 1, 2), 5000), (sag, (20, 1, 2), 5000))]
+    write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_rows, fem_ref, fem_bare_rows,
+              time.perf_counter() - t0)
 
 
 if __name__ == "__main__":
