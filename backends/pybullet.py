@@ -373,6 +373,13 @@ def pitch(p, orientation) -> float:
     return math.atan2(-r[6], r[0])
 
 
+FRICTION_FORCE_UNMEASURED = (
+    "contact force not reported with friction: on a cantilever propped at its tip under a tip couple, the held "
+    "box read a tangential force above mu times the normal one at mu = 0.5 (0.10 N against 0.072 N) and half "
+    "the frictionless normal force; frictionless, the same reading is within 5 % of 3M/(2L). The friction "
+    "itself (Bullet's kDF 1 times the box's mu) is not validated")
+
+
 class PybulletFem(Backend):
     """Linear tetrahedra with Bullet's Neo-Hookean FEM (deformable world); base nodes anchored.
 
@@ -438,7 +445,10 @@ class PybulletFem(Backend):
         self.notes.append("Neo-Hookean mu = E/(2(1+nu)), lambda = E nu/((1+nu)(1-2nu)), every node the same mass; "
                           "actuator moment and bending damping c/L * theta_dot as a couple on a rigid cap anchored "
                           f"to the tip face (cap mass {self.settings['cap_mass']:g} x the finger's, weight cancelled)")
-        if self.boxes:
+        self.frictional = any(ob.friction > 0 for ob in sc.obstacles)
+        if self.frictional:
+            self.notes.append(FRICTION_FORCE_UNMEASURED)
+        elif self.boxes:
             self.notes.append("contact force: reaction of the fixed constraints holding the boxes, minus their weight")
 
     def _load_soft_body(self, f, tets) -> int:
@@ -451,8 +461,8 @@ class PybulletFem(Backend):
         body = p.loadSoftBody(path, basePosition=[0, 0, 0], scale=1.0, mass=f.mass_per_length * f.length,
                               useNeoHookean=1, NeoHookeanMu=E / (2 * (1 + nu)),
                               NeoHookeanLambda=E * nu / ((1 + nu) * (1 - 2 * nu)), NeoHookeanDamping=0.0,
-                              collisionMargin=f.thickness / 20, useSelfCollision=0,
-                              frictionCoeff=max((ob.friction for ob in self.scenario.obstacles), default=0.0),
+                              # Bullet's soft-rigid friction is kDF times the box's: 1 here, mu on each box
+                              collisionMargin=f.thickness / 20, useSelfCollision=0, frictionCoeff=1.0,
                               physicsClientId=cid)
         nodes = self._nodes_of(body)
         if nodes.shape != self.points.shape or not np.allclose(nodes, self.points, atol=1e-9):
@@ -526,7 +536,7 @@ class PybulletFem(Backend):
         if not np.all(np.isfinite(nodes)) or np.abs(nodes).max() > 2 * self.scenario.finger.length:
             raise RuntimeError(f"soft body diverged at t = {self.steps * self.dt:g} s (dt = {self.dt:.3g} s)")
         centre = nodes[self.section].mean(axis=1)
-        force = self._box_force() if self.boxes else None
+        force = self._box_force() if self.boxes and not self.frictional else None
         return Observation(self.s.copy(), centre[:, 0], centre[:, 2], self.theta, force)
 
     def close(self) -> None:

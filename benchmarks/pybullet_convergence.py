@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/pybullet_convergence.py            # a few minutes
     .venv/bin/python benchmarks/pybullet_convergence.py --quick    # smaller sweep, no doc written
+    .venv/bin/python benchmarks/pybullet_convergence.py --replot   # redraw the plot from the saved rows
 
 Chain: errors against the elastica reference (`model.equilibrium` at the final time) of the three
 shipped scenarios for 5-80 links, and a time-step sweep; FEM: a uniform moment against the circular
@@ -16,6 +17,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # threaded BLAS on 80x80 matrices is 5-10x slower here
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
@@ -30,6 +32,8 @@ from trhbench.fields import Problems  # noqa: E402
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "pybullet.md"
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+PLOT = DOC.parent / "pybullet_error_vs_rtf.png"
+ROWS = DOC.parent / "pybullet_convergence.json"  # the plotted rows, for --replot
 FEM_MESHES = [(5, 1, 1), (10, 1, 1), (20, 1, 2), (20, 2, 2), (30, 2, 3)]
 SAG = """
 id = "gravity_sag-v1"
@@ -246,6 +250,39 @@ def fem_bare(sc, settings, steps) -> dict:
     return {"mesh": mesh, "scenario": sc.id, "adapter": adapter, "bare": bare, "ratio": adapter / bare}
 
 
+def write_plot(links_rows, fem_scen_rows, fem_arc_rows) -> None:
+    """|Tip-angle error| against real-time factor for the chain and the FEM, one point per setting."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    series = [("pybullet_chain, fold_inflation (links)", [r for r in links_rows if r["scenario"] == "fold_inflation"],
+               "links", "o-"),
+              ("pybullet_fem, fold_inflation (mesh)", [r for r in fem_scen_rows if r["scenario"] == "fold_inflation"],
+               "mesh", "s-"),
+              ("pybullet_fem, uniform moment (mesh)", [r for r in fem_arc_rows if r["nu"] == 0.45 and r["cfl"] == 0.5],
+               "mesh", "^--")]
+    for (label, rows, key, style), offset in zip(series, [(4, 4), (-10, 8), (4, -11)]):
+        rows = [r for r in rows if "failed" not in r]
+        rtf, err = [r["rtf"] for r in rows], [abs(r["tip_angle"]) for r in rows]
+        ax.loglog(rtf, err, style, label=label)
+        for r, x, y in zip(rows, rtf, err):
+            ax.annotate(str(r[key]), (x, y), textcoords="offset points", xytext=offset, fontsize=7)
+    ax.set_xlim(ax.get_xlim()[0], 2 * ax.get_xlim()[1])  # room for the labels of the fastest points
+    ax.axvline(1.0, color="0.6", lw=0.8, ls=":")
+    ax.plot([5], [2], "k*", ms=9, label="chain target (>= 5x real time, <= 2 %)")
+    ax.set_xlabel("real-time factor (simulated s per wall s)")
+    ax.set_ylabel("|tip-angle error| [%]")
+    ax.set_title("PyBullet backends: accuracy against speed (one run, 2 shared cores)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(PLOT, dpi=110)
+    plt.close(fig)
+
+
 def table(rows, cols) -> list[str]:
     out = ["| " + " | ".join(h for h, _ in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
@@ -279,6 +316,7 @@ def write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_r
              f"{os.environ['OPENBLAS_NUM_THREADS']}; {elapsed:.0f} s in all)", "",
              "Reproduce: `.venv/bin/python benchmarks/pybullet_convergence.py`. Timings are noisy (the machine is "
              "shared); compare ratios within one run.", "",
+             f"![tip-angle error against real-time factor]({PLOT.name})", "",
              "### pybullet_chain: links (errors against `model.equilibrium` at the final time)", ""]
     lines += table(links_rows, CHAIN_COLS)
     lines += ["", "### pybullet_chain: time step", ""]
@@ -315,7 +353,11 @@ def write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_r
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sweep, print only")
+    ap.add_argument("--replot", action="store_true", help=f"redraw {PLOT.name} from {ROWS.name}, run nothing")
     args = ap.parse_args()
+    if args.replot:
+        write_plot(**json.loads(ROWS.read_text(encoding="utf-8")))
+        return
     t0 = time.perf_counter()
     names = ["fold_inflation", "grasp_cube", "underwater_drag"]
     if args.quick:
@@ -336,6 +378,9 @@ def main() -> None:
     sag = spec.from_dict(tomllib.loads(SAG))
     fem_bare_rows = [fem_bare(sc, {"elements_length": nx, "elements_width": ny, "elements_thickness": nz}, steps)
                      for sc, (nx, ny, nz), steps in ((arc, (10, 1, 1), 20000), (arc, (20, 1, 2), 5000), (sag, (20, 1, 2), 5000))]
+    plotted = {"links_rows": links_rows, "fem_scen_rows": fem_scen_rows, "fem_arc_rows": fem_arc_rows}
+    ROWS.write_text(json.dumps(plotted, indent=1, default=float), encoding="utf-8")
+    write_plot(**plotted)
     write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_rows, fem_ref, fem_bare_rows,
               time.perf_counter() - t0)
 

@@ -289,3 +289,19 @@ friction = 0.0
     # measured -5 % (tip couple; FEM shear and locking) and +5 % (weight; Bullet's equal node masses)
     assert force[2] == pytest.approx(-expected, rel=0.1)
     assert abs(force[0]) < 1e-3 * abs(force[2])
+
+
+def test_fem_reports_no_force_with_friction():
+    # the held box's reading broke Coulomb's bound with friction (measured), so none is reported
+    box = """
+[[obstacles]]
+shape = "box"
+size = ["20 mm", "40 mm", "20 mm"]
+position = ["50 mm", "0 mm", "-40 mm"]
+friction = 0.5
+"""
+    b = make("pybullet_fem", scenario(box, M=0.0, T=0.1, dt_out=0.1), elements_length=5, elements_thickness=1)
+    b.advance(0.01)
+    assert b.observe().contact_force_n is None
+    assert any("contact force not reported with friction" in n for n in b.notes)
+    b.close()
