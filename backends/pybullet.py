@@ -53,12 +53,13 @@ def _pybullet_version() -> str:
     return f"pybullet {version('pybullet')}"
 
 
-def _add_boxes(p, cid, scenario) -> list[int]:
-    """Fixed box obstacles (mass 0); friction set so that Bullet's product with the finger's 1 is mu."""
+def _add_boxes(p, cid, scenario, mass: float = 0.0) -> list[int]:
+    """Box obstacles, fixed (mass 0) or of `mass` [kg] each; friction set so that Bullet's product with
+    the finger's 1 is mu."""
     ids = []
     for ob in scenario.obstacles:
         shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in ob.size], physicsClientId=cid)
-        body = p.createMultiBody(0.0, shape, -1, list(ob.position), [0, 0, 0, 1], physicsClientId=cid)
+        body = p.createMultiBody(mass, shape, -1, list(ob.position), [0, 0, 0, 1], physicsClientId=cid)
         p.changeDynamics(body, -1, lateralFriction=ob.friction,
                          restitution=0.0, rollingFriction=0.0, spinningFriction=0.0, physicsClientId=cid)
         p.setCollisionFilterGroupMask(body, -1, BOX_GROUP, FINGER_GROUP, physicsClientId=cid)
@@ -489,14 +490,9 @@ class PybulletFem(Backend):
         """Obstacles as dynamic boxes held in place by fixed constraints, whose force can be read."""
         p, cid, sc = self.p, self.cid, self.scenario
         mass = sc.finger.mass_per_length * sc.finger.length  # its weight is subtracted: keep it small
-        boxes, holds = [], []
-        for ob in sc.obstacles:
-            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in ob.size], physicsClientId=cid)
-            body = p.createMultiBody(mass, shape, -1, list(ob.position), [0, 0, 0, 1], physicsClientId=cid)
-            p.changeDynamics(body, -1, lateralFriction=ob.friction, restitution=0.0, physicsClientId=cid)
-            holds.append(p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
-                                            list(ob.position), physicsClientId=cid))
-            boxes.append(body)
+        boxes = _add_boxes(p, cid, sc, mass)
+        holds = [p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], list(ob.position),
+                                    physicsClientId=cid) for body, ob in zip(boxes, sc.obstacles)]
         return boxes, holds, mass
 
     def _nodes_of(self, body) -> np.ndarray:

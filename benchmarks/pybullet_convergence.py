@@ -29,6 +29,9 @@ import numpy as np  # noqa: E402
 from trhbench import model, spec  # noqa: E402
 from trhbench.backends import registry  # noqa: E402
 from trhbench.fields import Problems  # noqa: E402
+from trhbench.metrics import circle_fit  # noqa: E402
+
+import common  # noqa: E402  (benchmarks/common.py)
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "pybullet.md"
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
@@ -173,14 +176,6 @@ output_interval = "50 ms"
 """
 
 
-def arc_residual(x, z) -> float:
-    """Largest distance of the points from their least-squares circle (Kasa fit) [m]."""
-    a = np.column_stack([x, z, np.ones_like(x)])
-    cx, cz, c = np.linalg.lstsq(a, x**2 + z**2, rcond=None)[0]
-    r = math.sqrt(c + cx**2 / 4 + cz**2 / 4)
-    return float(np.abs(np.hypot(x - cx / 2, z - cz / 2) - r).max())
-
-
 def fem_run(sc, mesh, cfl) -> tuple:
     """One FEM case; (backend, observation, setup, wall) or a row saying it diverged."""
     nx, ny, nz = mesh
@@ -207,7 +202,7 @@ def fem_arc(runs) -> list[dict]:
         if done:
             obs = done[1]
             row.update(ratio=obs.tip_angle_rad / arc, tip_angle=100 * (obs.tip_angle_rad / arc - 1),
-                       arc_res=100 * arc_residual(obs.x_m, obs.z_m) / sc.finger.length,
+                       arc_res=100 * circle_fit(obs.x_m, obs.z_m)[1] / sc.finger.length,
                        stretch=100 * (np.hypot(np.diff(obs.x_m), np.diff(obs.z_m)).sum() / sc.finger.length - 1))
         rows.append(row)
         print(rows[-1], flush=True)
@@ -236,8 +231,7 @@ def fem_scenarios(names, runs) -> list[dict]:
 
 def fem_bare(sc, settings, steps) -> dict:
     """Steps/s of the adapter's `advance` and of a bare stepSimulation loop on the same built model."""
-    b = registry.load_class("pybullet_fem")(sc, registry.check_settings("pybullet_fem", settings, Problems("b")))
-    b.build()
+    b, _ = common.backend("pybullet_fem", sc, settings)
     t0 = time.perf_counter()
     b.advance(steps * b.dt)
     adapter = steps / (time.perf_counter() - t0)

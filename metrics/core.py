@@ -89,6 +89,15 @@ def curvature_profile(x, z) -> tuple[np.ndarray, np.ndarray]:
     return s[1:-1], kappa
 
 
+def circle_fit(x, z) -> tuple[float, float]:
+    """Least-squares circle through centreline points (Kasa fit): radius [m] and the largest distance
+    of a point from it [m]."""
+    x, z = np.asarray(x, float), np.asarray(z, float)
+    cx, cz, c = np.linalg.lstsq(np.column_stack([x, z, np.ones_like(x)]), x**2 + z**2, rcond=None)[0]
+    r = math.sqrt(c + cx**2 / 4 + cz**2 / 4)
+    return r, float(np.abs(np.hypot(x - cx / 2, z - cz / 2) - r).max())
+
+
 def _pct(value, ref):
     if value is None or ref is None or abs(ref) < 1e-12:
         return None

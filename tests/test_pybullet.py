@@ -14,6 +14,7 @@ from trhbench import model, spec  # noqa: E402
 from trhbench.backends import registry  # noqa: E402
 from trhbench.backends.base import Unsupported  # noqa: E402
 from trhbench.fields import Problems  # noqa: E402
+from trhbench.metrics import circle_fit  # noqa: E402
 
 FREE = """
 id = "t-v1"
@@ -220,14 +221,6 @@ def test_fem_fluid_loads_unsupported():
         b.build()
 
 
-def circle_fit(x, z):
-    """Radius [m] and largest distance of the points from their least-squares circle [m]."""
-    a = np.column_stack([x, z, np.ones_like(x)])
-    cx, cz, c = np.linalg.lstsq(a, x**2 + z**2, rcond=None)[0]
-    r = math.sqrt(c + cx**2 / 4 + cz**2 / 4)
-    return r, float(np.abs(np.hypot(x - cx / 2, z - cz / 2) - r).max())
-
-
 def test_fem_tip_couple_bends_a_circular_arc_locked_stiff():
     # the cap's couple is a uniform moment: the centreline is an arc of curvature theta / L; linear
     # tets lock, so theta stays below M L / EI and grows under refinement
@@ -289,6 +282,14 @@ friction = 0.0
     # measured -5 % (tip couple; FEM shear and locking) and +5 % (weight; Bullet's equal node masses)
     assert force[2] == pytest.approx(-expected, rel=0.1)
     assert abs(force[0]) < 1e-3 * abs(force[2])
+
+
+def test_circle_fit_of_an_arc():
+    phi = np.linspace(0.1, 2.0, 9)
+    r, residual = circle_fit(0.3 + 0.05 * np.cos(phi), -0.2 + 0.05 * np.sin(phi))
+    assert r == pytest.approx(0.05, rel=1e-12) and residual < 1e-12
+    _, bent = circle_fit([0, 1, 2, 3], [0, 0, 0, 1])  # not an arc: a visible residual
+    assert bent > 0.05
 
 
 def test_fem_reports_no_force_with_friction():
