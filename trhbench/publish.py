@@ -52,11 +52,18 @@ def summary_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _commit(info: dict) -> str:
+    """The commit line; an installed trhbench (no git checkout) has none."""
+    if not info.get("commit"):
+        return "no git commit (trhbench installed from a package)"
+    return f"commit `{info['commit']}`{' (with uncommitted changes)' if info.get('dirty') else ''}"
+
+
 def _manifest_lines(doc: dict) -> list[str]:
     info = doc["manifest"]
     versions = ", ".join(f"{k} {v}" for k, v in info.get("versions", {}).items() if v)
     return [f"- produced by: `{info.get('command')}`",
-            f"- commit `{info.get('commit')}`{' (with uncommitted changes)' if info.get('dirty') else ''}, {info.get('date_utc')}",
+            f"- {_commit(info)}, {info.get('date_utc')}",
             f"- machine: {info.get('cpu')}, {info.get('cpu_count')} cores, Python {info.get('python')}",
             f"- versions: {versions}"]
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import platform
 import subprocess
@@ -14,14 +15,19 @@ from importlib import metadata
 from pathlib import Path
 
 from trhbench import __version__
+from trhbench.backends import registry
 from trhbench.metrics import METRIC_NAMES
 
 SCHEMA_VERSION = 1
-DISTRIBUTIONS = ("numpy", "scipy", "mujoco", "pybullet", "exudyn", "taichi", "pymunk", "pyelastica", "meshcat")
+# the harness's own; each backend's come from the registry (`registry.all_distributions`)
+DISTRIBUTIONS = ("numpy", "scipy", "meshcat")
 
 
 def _git(*args) -> str | None:
+    """Output of a git command in trhbench's checkout; None when installed from a wheel or git is missing."""
     root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():  # an installed trhbench: site-packages may sit in another repo
+        return None
     try:
         return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10,
                               check=True).stdout.strip()
@@ -55,7 +61,7 @@ def _ccx_version() -> str | None:
 def manifest(command: list[str] | None = None) -> dict:
     """Where the numbers came from: versions, machine, commit, date, command."""
     versions = {}
-    for dist in DISTRIBUTIONS:
+    for dist in dict.fromkeys(DISTRIBUTIONS + registry.all_distributions()):
         try:
             versions[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
@@ -72,35 +78,149 @@ def manifest(command: list[str] | None = None) -> dict:
 
 
 def atomic_write(path: Path, text: str) -> None:
-    """Write a file so that readers never see it half-written."""
+    """Write a file so that readers never see it half-written: a temporary file, synced, renamed over it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)  # mkstemp's 0600 would make published files private
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())  # the rename must not reach the disk before the data
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would make published files private
+        os.replace(tmp, path)
+    except BaseException:  # an interrupt mid-write leaves the old file and no temporary one
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
-def write(run_dir, records: list[dict], references: dict, command=None, extra_manifest=None) -> Path:
-    """Write DIR/results.json and DIR/results.csv; returns the JSON path."""
+STATUSES = ("ok", "failed", "timeout", "unsupported", "skipped")
+ID_PATTERN = r"[a-z][a-z0-9_]*-v\d+"  # as spec.TOP["id"]: ids become file names, so nothing else is read back
+BACKEND_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,63}"
+HASH_PATTERN = r"[0-9a-f]{16}"
+
+
+def reference_key(scenario_id: str, spec_hash: str) -> str:
+    """Key of a reference in results.json: one per (id, spec_hash), e.g. `grasp_cube-v1@3f2a...`."""
+    return f"{scenario_id}@{spec_hash}"
+
+
+def reference(doc: dict, scenario_id: str, spec_hash: str | None = None) -> dict:
+    """The reference of (id, spec_hash) in a results document ({} if none); without a hash, the id's only one.
+
+    Files written before references were keyed by hash hold them by id alone: read as well.
+    """
+    refs = doc.get("references") or {}
+    if spec_hash is not None and reference_key(scenario_id, spec_hash) in refs:
+        return refs[reference_key(scenario_id, spec_hash)] or {}
+    same = [v for k, v in refs.items() if k.split("@", 1)[0] == scenario_id and "@" in k]
+    if spec_hash is None and len(same) == 1:
+        return same[0] or {}
+    return refs.get(scenario_id) or {}
+
+
+def finite(value, where: str = "", found: list | None = None):
+    """`value` with every NaN/inf float replaced by None (strict JSON); their paths appended to `found`."""
+    if isinstance(value, float) and not math.isfinite(value):
+        if found is not None:
+            found.append(where or "value")
+        return None
+    if isinstance(value, dict):
+        return {k: finite(v, f"{where}.{k}" if where else str(k), found) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v, f"{where}[{i}]", found) for i, v in enumerate(value)]
+    return value
+
+
+def dumps(value, indent=None) -> str:
+    """Strict JSON (no NaN/Infinity: they become null)."""
+    return json.dumps(finite(value), indent=indent, allow_nan=False)
+
+
+def _strict_record(record: dict) -> dict:
+    """A record in strict JSON; a non-finite number becomes null and a note says where."""
+    found: list = []
+    clean = finite(record, "", found)
+    if found:
+        shown = ", ".join(found[:5]) + (f" and {len(found) - 5} more" if len(found) > 5 else "")
+        clean["notes"] = [*(clean.get("notes") or []), f"non-finite values written as null: {shown}"]
+    return clean
+
+
+def write(run_dir, records: list[dict], references: dict, command=None, extra_manifest=None,
+          other_records=None) -> Path:
+    """Write DIR/results.json and DIR/results.csv (strict JSON); returns the JSON path.
+
+    other_records : finished records of cases not in this run, kept on resume (written when any).
+    """
     run_dir = Path(run_dir)
     info = manifest(command)
     info.update(extra_manifest or {})
+    records = [_strict_record(r) for r in records]
     doc = {"schema_version": SCHEMA_VERSION, "manifest": info, "references": references, "records": records}
-    atomic_write(run_dir / "results.json", json.dumps(doc, indent=1))
+    if other_records:
+        doc["other_records"] = [_strict_record(r) for r in other_records]
+    atomic_write(run_dir / "results.json", dumps(doc, indent=1))
     atomic_write(run_dir / "results.csv", to_csv(records))
     return run_dir / "results.json"
 
 
 def read(run_dir) -> dict:
-    """Load DIR/results.json (or a results.json path), checking the schema version."""
+    """Load DIR/results.json (or a results.json path), checking schema version, structure, ids and names.
+
+    Raises ValueError (one line naming file and field) on anything a reader could trip on or be
+    misled by: ids and backend names become file and scene names, so only safe ones are read back.
+    """
     path = Path(run_dir)
     path = path / "results.json" if path.is_dir() else path
-    doc = json.loads(path.read_text(encoding="utf-8"))
-    if doc.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{path}: schema_version {doc.get('schema_version')} is not {SCHEMA_VERSION}")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"), parse_constant=lambda name: None)
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not UTF-8 text") from None
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ValueError(f"{path}: not valid JSON: {str(exc)[:200]}") from None
+    problem = document_problem(doc)
+    if problem:
+        raise ValueError(f"{path}: {problem}")
     return doc
+
+
+def document_problem(doc) -> str | None:
+    """What makes a results document unreadable (field and what was expected), or None."""
+    if not isinstance(doc, dict):
+        return f"expected a JSON object with schema_version, manifest, references, records; got {type(doc).__name__}"
+    if doc.get("schema_version") != SCHEMA_VERSION:
+        return f"schema_version {doc.get('schema_version')!r} is not {SCHEMA_VERSION}"
+    for key, kind in (("manifest", dict), ("references", dict), ("records", list), ("other_records", list)):
+        if key in doc and not isinstance(doc[key], kind):
+            return f"{key}: expected a JSON {'object' if kind is dict else 'array'}"
+    if "records" not in doc:
+        return "records: missing"
+    doc.setdefault("manifest", {}), doc.setdefault("references", {})
+    for key in ("records", "other_records"):
+        for i, record in enumerate(doc.get(key, [])):
+            problem = record_problem(record)
+            if problem:
+                return f"{key}[{i}]{problem}"
+    return None
+
+
+def record_problem(record) -> str | None:
+    """What is wrong with one record ('.field: expected ...'), or None."""
+    import re
+
+    if not isinstance(record, dict):
+        return ": expected a JSON object"
+    for key, pattern in (("scenario", ID_PATTERN), ("backend", BACKEND_PATTERN), ("spec_hash", HASH_PATTERN)):
+        value = record.get(key)
+        if not isinstance(value, str) or not re.fullmatch(pattern, value):
+            return f".{key} = {value!r}: expected a string matching {pattern}" if key in record else f".{key}: missing"
+    if record.get("status") not in STATUSES:
+        return f".status = {record.get('status')!r}: expected one of {', '.join(STATUSES)}"
+    for key, kind in (("metrics", dict), ("settings", dict), ("series", dict), ("notes", list)):
+        if record.get(key) is not None and not isinstance(record[key], kind):
+            return f".{key}: expected a JSON {'object' if kind is dict else 'array'}"
+    return None
 
 
 def to_csv(records: list[dict]) -> str:

@@ -11,6 +11,7 @@ import json
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,8 @@ from trhbench.fields import (REQUIRED, Choice, Field, Integer, Problems, Quantit
                              Vector, parse_table)
 
 SCHEMA_VERSION = 1
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+# package data, so an installed wheel finds them as well as a checkout (scenarios/ is trhbench.scenarios)
+SCENARIO_DIR = Path(str(resources.files("trhbench.scenarios")))
 
 # Defaults are choices inside the seed's Table 1 ranges (TPU: E 1–5 MPa, nu 0.4–0.5,
 # rho 1.1–1.2 g/cm^3); no measured TRH geometry is public. EI = E b h^3 / 12 = 1.08e-3 N*m^2 lies in
@@ -340,7 +342,7 @@ def resolve(name_or_path) -> Path:
 
 
 def shipped() -> list[Path]:
-    """The scenario files shipped in scenarios/."""
+    """The scenario files shipped in the trhbench.scenarios package (scenarios/ of the checkout)."""
     return sorted(SCENARIO_DIR.glob("*.toml"))
 
 

@@ -53,5 +53,15 @@ def _publish(doc: dict, run_dir: Path, out: Path) -> list[Path]:
         viewers.append(path)
     except ImportError as exc:  # meshcat missing: the tables and plots are still published
         print(f"no viewer pages: {exc}", file=sys.stderr)
-    readme = Path(__file__).resolve().parents[2] / "README.md"
-    return publish.publish(doc, run_dir, out, readme if out.resolve() == readme.parent / "results" else None) + viewers
+    readme = _checkout_readme()
+    if readme is None or out.resolve() != readme.parent / "results":
+        readme = None  # only the checkout's own results/ is summarised in its README
+    return publish.publish(doc, run_dir, out, readme) + viewers
+
+
+def _checkout_readme() -> Path | None:
+    """README.md of the trhbench checkout this code runs from; None for an installed wheel."""
+    root = Path(__file__).resolve().parents[2]
+    if (root / "pyproject.toml").is_file() and (root / "trhbench" / "cli.py").is_file():
+        return root / "README.md"
+    return None
