@@ -1,10 +1,11 @@
 # The two commands of the README: `make bench` and `make test`. Both set up .venv first.
+# `make check-wheel` builds the wheel and tries it in a fresh virtualenv outside the checkout (CI does).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: bench test quick setup system-deps clean
+.PHONY: bench test quick setup system-deps clean check-wheel
 
 setup: $(STAMP)
 
@@ -25,6 +26,9 @@ quick: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+check-wheel: setup
+	scripts/check-wheel.sh $(BIN)/python
 
 clean:
 	rm -rf $(VENV) runs
