@@ -248,23 +248,49 @@ def quasi_static(scenario: Scenario, times) -> list[Shape]:
 class QuasiStatic:
     """Load continuation of the elastica with contact: call `step(t)` with increasing t [s].
 
-    Contact is a frictionless tip contact on one face of an obstacle, the obstacle inflated by
-    half the finger thickness (a rounded rod against a box). A configuration this cannot
-    represent raises ModelRangeError rather than returning a wrong force.
+    Contact is first sought as a frictionless tip contact on one face of an obstacle, the obstacle
+    inflated by half the finger thickness (a rounded rod against a box), solved exactly with
+    solve_bvp. Once the finger meets an obstacle any other way (body, edge, several contacts), the
+    path is replayed from its first step by the general contact reference (`trhbench.contact`, a
+    discretised elastica with unilateral contacts), which then carries it on.
     """
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         self.face = self.free = self.contact_sol = None
         self.solves = 0
+        self.times: list[float] = []
+        self.general = None  # trhbench.contact.ContactPath once the tip-on-face model no longer holds
 
     def step(self, t: float) -> Shape:
+        if self.general is None:
+            try:
+                shape = self._tip_on_face_step(t)
+            except ContactNotResolved:
+                self._switch_to_general()
+        if self.general is not None:
+            shape = self.general.step(t)
+            self.solves = self.general.solves
+        self.times.append(t)
+        return shape
+
+    def _switch_to_general(self):
+        from trhbench import contact  # contact imports this module
+
+        self.general = contact.ContactPath(self.scenario)
+        for t in self.times:  # same load path, so the same contacts are met on the way
+            self.general.step(t)
+
+    def _tip_on_face_step(self, t: float) -> Shape:
         el = Elastica(self.scenario, t)
         self.free = el.solve(guess=self.free)
         self.solves += 1
         shape = el.shape(self.free)
         if self.face is not None:
-            self.contact_sol = el.solve(guess=self.contact_sol, face=self.face[:2])
+            try:
+                self.contact_sol = el.solve(guess=self.contact_sol, face=self.face[:2])
+            except ModelRangeError as exc:
+                raise ContactNotResolved(f"contact not resolved: {exc}") from exc
             self.solves += 1
             if self.contact_sol.p[1] >= 0:
                 shape = _checked_contact(self.scenario, el, self.contact_sol, self.face)
@@ -273,6 +299,10 @@ class QuasiStatic:
         if self.face is None and _penetration(self.scenario, shape) is not None:
             shape, self.face, self.contact_sol = _first_contact(self.scenario, el, self.free, shape)
         return shape
+
+
+class ContactNotResolved(ModelRangeError):
+    """The tip-on-face contact model cannot represent the configuration (the general one takes over)."""
 
 
 def _first_contact(scenario: Scenario, el: Elastica, free, free_shape: Shape):
@@ -286,13 +316,13 @@ def _first_contact(scenario: Scenario, el: Elastica, free, free_shape: Shape):
                 return _checked_contact(scenario, el, sol, face), face, sol
             except ModelRangeError:
                 continue
-    raise ModelRangeError("contact not resolved: the finger meets the obstacle other than with its tip on a face")
+    raise ContactNotResolved("contact not resolved: the finger meets the obstacle other than with its tip on a face")
 
 
 def _checked_contact(scenario: Scenario, el: Elastica, sol, face) -> Shape:
     shape = el.shape(sol, face=face[:2], contact=face[2])
     if _penetration(scenario, shape, skip_tip=True) is not None or not _on_face(scenario, shape, face[2]):
-        raise ModelRangeError("contact not resolved: the finger leaves the face or wraps around an edge "
+        raise ContactNotResolved("contact not resolved: the finger leaves the face or wraps around an edge "
                               "(the reference models a tip contact on one face only)")
     return shape
 

@@ -1,0 +1,422 @@
+"""Static reference for frictionless contact anywhere along the finger (issue 22).
+
+The rounded finger (radius h/2) against fixed boxes, with unilateral contact on faces, edges and
+corners, several at once, opening and closing along the load path.
+
+Discretisation (midpoint rule, second order): N straight segments of length ds = L/N whose tangent
+angles phi_i are the angles at the segment midpoints s_i = (i - 1/2) ds; the clamp phi_0 = 0 sits
+half a segment before phi_1. Bending energy sum_k EI (phi_{k+1} - phi_k)^2 / (2 h_k) with h_0 = ds/2,
+h_k = ds; the actuator's uniform internal moment M does the work M phi_N; gravity less buoyancy acts
+at the segment midpoints. Non-penetration: every node stays h/2 away from every box, and every box
+corner (a box edge along y) h/2 away from every segment (the distance between a polyline and a
+convex polygon is attained at a vertex of one of them). Contact forces are the Lagrange multipliers.
+
+The flexor's M depends on the tip angle theta, so it is not a potential: the equations solved are
+the equilibrium (KKT) equations with theta as an unknown, by Newton with the exact Jacobian, the set
+of active contacts updated until the multipliers are >= 0 and nothing penetrates (active-set
+method), warm-started along the load path.
+
+Internally lengths are scaled by L, moments by EI / L and forces by EI / L^2, in (u, v) = (x, -z).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import solve_banded
+
+from trhbench import model
+from trhbench.spec import Scenario
+from trhbench.torque import ModelRangeError
+
+FEASIBILITY = 1e-10  # allowed penetration (scaled by L): 0.01 um on a 100 mm finger
+RESIDUAL = 1e-11  # Newton tolerance on the scaled equilibrium equations
+MAX_ACTIVE_SET_PASSES = 60
+MAX_SUBSTEP_DEPTH = 10
+NORMALS = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # -u, +u, -v, +v faces
+
+
+class NotConverged(Exception):
+    """A Newton solve or active-set search of one load step failed (the step is then split)."""
+
+
+@dataclass
+class State:
+    """Converged discrete equilibrium: angles phi [rad], tip angle theta [rad], contacts -> multiplier."""
+
+    phi: np.ndarray
+    theta: float
+    active: dict = field(default_factory=dict)  # constraint tuple -> scaled contact force
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def _point_box(p, box):
+    """Signed distance (scaled), unit outward gradient and 2x2 Hessian of the distance from p to box."""
+    lo, hi = np.array([box[0], box[2]]), np.array([box[1], box[3]])
+    q = np.clip(p, lo, hi)
+    d = p - q
+    dist = float(np.hypot(*d))
+    if dist > 0:
+        n = d / dist
+        corner = np.all(d != 0)  # outside along both axes: nearest feature is the box corner
+        return dist, n, (np.eye(2) - np.outer(n, n)) / dist if corner else np.zeros((2, 2))
+    gaps = np.array([p[0] - lo[0], hi[0] - p[0], p[1] - lo[1], hi[1] - p[1]])
+    i = int(np.argmin(gaps))
+    return -float(gaps[i]), NORMALS[i], np.zeros((2, 2))
+
+
+def _points_box(points, box):
+    """Signed distances of many points to a box (scaled)."""
+    lo, hi = np.array([box[0], box[2]]), np.array([box[1], box[3]])
+    dlo, dhi = lo - points, points - hi
+    d = np.maximum(dlo, dhi)
+    outside = np.hypot(*np.maximum(d, 0).T)
+    return outside + np.minimum(np.max(d, axis=1), 0)
+
+
+def _corners(box):
+    return np.array([[box[0], box[2]], [box[1], box[2]], [box[0], box[3]], [box[1], box[3]]])
+
+
+# ----------------------------------------------------------------------------- the discrete rod
+
+class DiscreteRod:
+    """The finger of `scenario` as N midpoint segments, with its obstacles and loads (scaled)."""
+
+    def __init__(self, scenario: Scenario, n_segments: int):
+        f, env = scenario.finger, scenario.environment
+        if abs(env.gravity[1]) > 1e-12:
+            raise ModelRangeError("the planar reference needs gravity in the x–z plane")
+        self.scenario, self.n, self.ds = scenario, n_segments, 1.0 / n_segments
+        self.L, self.EI = f.length, f.bending_stiffness
+        self.act = model.Actuation(scenario)
+        w = model.net_weight_per_length(scenario)
+        self.q = np.array([w[0], -w[2]]) * self.L**3 / self.EI  # scaled (u, v) load per length
+        self.lever = 1.0 - (np.arange(self.n) + 0.5) * self.ds  # length beyond each midpoint
+        self.radius = f.thickness / 2 / self.L
+        self.boxes = [(x0 / self.L, x1 / self.L, -z1 / self.L, -z0 / self.L, i)
+                      for x0, x1, z0, z1, i in model._boxes(scenario)]
+        self.K = self._stiffness()
+
+    def _stiffness(self):
+        """Joint stiffnesses 1 / h_k: the bending energy is sum_k (phi_{k+1} - phi_k)^2 / (2 h_k)."""
+        h = np.full(self.n, self.ds)
+        h[0] = self.ds / 2  # the clamp is half a segment before the first midpoint
+        return 1.0 / h
+
+    def bending(self, phi):
+        """Gradient of the bending energy and its tridiagonal Hessian (main, off diagonal)."""
+        k = self.K
+        dphi = np.diff(np.concatenate([[0.0], phi]))  # joint k: phi_{k+1} - phi_k, phi_0 = 0
+        grad = k * dphi
+        grad[:-1] -= k[1:] * dphi[1:]
+        main = k.copy()
+        main[:-1] += k[1:]
+        return grad, main, -k[1:]
+
+    def mu(self, load, theta):
+        """Scaled actuator moment M L / EI at load = (time [s], fraction) and its derivative in theta."""
+        clamp = lambda th: min(max(th, -2 * np.pi + 1e-6), 2 * np.pi - 1e-6)
+        m = lambda th: self.act.moment(load[0], clamp(th)) * self.L / self.EI * load[1]
+        eps = 1e-7
+        return m(theta), (m(theta + eps) - m(theta - eps)) / (2 * eps)
+
+    def frame(self, phi):
+        """Tangents, normals (rotated +90 deg) of the segments and the N + 1 nodes (scaled)."""
+        t = np.column_stack([np.cos(phi), np.sin(phi)])
+        nu = np.column_stack([-t[:, 1], t[:, 0]])
+        nodes = np.vstack([np.zeros(2), np.cumsum(self.ds * t, axis=0)])
+        return t, nu, nodes
+
+    # ------------------------------------------------------------------------- constraints
+
+    def constraint(self, c, frame):
+        """Gap g (>= 0 allowed) of constraint c = (kind, k, box, corner, side), its gradient in phi and
+        its Hessian as a diagonal plus symmetric rank-one terms [(coefficient, vector)]."""
+        if c[0] == "node":
+            return self._node_gap(c, frame)
+        return self._edge_gap(c, frame)
+
+    def _node_gap(self, c, frame):
+        # node k moves by ds nu_j per unit phi_j for j < k
+        t, nu, nodes = frame
+        k = c[1]
+        dist, n, Hd = _point_box(nodes[k], self.boxes[c[2]])
+        grad, diag = np.zeros(self.n), np.zeros(self.n)
+        grad[:k] = self.ds * (nu[:k] @ n)
+        diag[:k] = -self.ds * (t[:k] @ n)
+        terms = []
+        if np.any(Hd):  # nearest feature a corner: Hd = perp perp^T / dist
+            perp = np.array([-n[1], n[0]])
+            v = np.zeros(self.n)
+            v[:k] = self.ds * (nu[:k] @ perp)
+            terms.append((1.0 / dist, v))
+        return dist - self.radius, grad, diag, terms
+
+    def _edge_gap(self, c, frame):
+        # distance a = nu_k . (corner - node_{k-1}) of a box corner from the line of segment k
+        t, nu, nodes = frame
+        j, side = c[1] - 1, c[4]  # segment k spans nodes k-1..k; python index j = k - 1
+        e = _corners(self.boxes[c[2]])[c[3]] - nodes[j]
+        a = nu[j] @ e
+        grad, diag, w = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
+        grad[:j] = -self.ds * (nu[:j] @ nu[j])
+        grad[j] = -t[j] @ e
+        diag[:j] = self.ds * (t[:j] @ nu[j])
+        diag[j] = -a
+        w[:j] = self.ds * (nu[:j] @ t[j])  # mixed second derivatives d2a / dphi_i dphi_k
+        unit = np.zeros(self.n)
+        unit[j] = 1.0
+        terms = [(0.5 * side, unit + w), (-0.5 * side, unit - w)]  # e w^T + w e^T
+        return side * a - self.radius, side * grad, side * diag, terms
+
+    def foot(self, c, frame):
+        """Where along segment k the corner's foot lies (0..1 on the segment)."""
+        t, _, nodes = frame
+        e = _corners(self.boxes[c[2]])[c[3]] - nodes[c[1] - 1]
+        return float(t[c[1] - 1] @ e) / self.ds
+
+    def violations(self, frame):
+        """Penetrating constraints, the deepest of each contact zone first: [(gap, constraint)]."""
+        t, nu, nodes = frame
+        out = []
+        for b, box in enumerate(self.boxes):
+            gaps = _points_box(nodes[1:], box) - self.radius
+            out += [(gaps[k - 1], ("node", k, b, 0, 0.0)) for k in _zone_minima(gaps)]
+            for ci, corner in enumerate(_corners(box)):
+                e = corner - nodes[:-1]
+                a, xi = np.sum(nu * e, axis=1), np.sum(t * e, axis=1) / self.ds
+                gaps = np.where((xi > 0) & (xi < 1), np.abs(a) - self.radius, np.inf)
+                out += [(gaps[k - 1], ("edge", k, b, ci, float(np.sign(a[k - 1])))) for k in _zone_minima(gaps)]
+        return sorted(out, key=lambda o: o[0])
+
+    # ------------------------------------------------------------------------- equilibrium
+
+    def newton_step(self, load, phi, theta, active, lam):
+        """Residual norm and Newton step (dphi, dtheta, dlambda) of the KKT equations.
+
+        The tip-angle equation is eliminated; the phi block is tridiagonal plus low rank, solved
+        with a banded LU and Woodbury, and the contacts by their Schur complement (no dense n x n
+        algebra: O(n m) per step for m contacts)."""
+        n, m = self.n, len(active)
+        frame = self.frame(phi)
+        tang, nu, _ = frame
+        mu, dmu = self.mu(load, theta)
+        q = self.q * load[1]
+        r_phi, main, off = self.bending(phi)
+        r_phi -= self.ds * self.lever * (nu @ q)
+        r_phi[-1] -= mu
+        main += self.ds * self.lever * (tang @ q)
+        r_theta = theta - phi[-1] - self.ds * mu / 2  # the tip half-segment has curvature M / EI
+        c_theta = 1.0 - self.ds * dmu / 2
+        main[-1] -= dmu / c_theta  # dtheta = (dphi_N - r_theta) / c_theta substituted
+        rhs = -r_phi
+        rhs[-1] -= dmu * r_theta / c_theta
+        G, g, terms = np.zeros((m, n)), np.zeros(m), []
+        for i, c in enumerate(active):
+            g[i], G[i], diag, rank_one = self.constraint(c, frame)
+            r_phi -= lam[i] * G[i]
+            rhs += lam[i] * G[i]
+            main -= lam[i] * diag
+            terms += [(-lam[i] * coef, v) for coef, v in rank_one if coef * lam[i] != 0]
+        norm = max(np.max(np.abs(r_phi)), abs(r_theta), np.max(np.abs(g), initial=0.0))
+        y = _woodbury(main, off, terms, np.column_stack([rhs, G.T]))
+        dlam = _small_solve(G @ y[:, 1:], -g - G @ y[:, 0]) if m else np.zeros(0)
+        dphi = y[:, 0] + y[:, 1:] @ dlam
+        return norm, dphi, (dphi[-1] - r_theta) / c_theta, dlam
+
+    def newton(self, load, start: State, active, lam0):
+        """Equilibrium with `active` contacts closed, from `start`: (phi, theta, multipliers)."""
+        phi, theta, lam = start.phi.copy(), start.theta, np.asarray(lam0, float).copy()
+        for _ in range(40):
+            norm, dphi, dtheta, dlam = self.newton_step(load, phi, theta, active, lam)
+            if norm < RESIDUAL:
+                return phi, theta, lam
+            if not np.all(np.isfinite(dphi)):
+                raise NotConverged("singular Newton system")
+            f = min(1.0, 0.5 / max(np.max(np.abs(dphi)), abs(dtheta), 1e-300))  # at most 0.5 rad a step
+            phi, theta, lam = phi + f * dphi, theta + f * dtheta, lam + f * dlam
+        raise NotConverged("Newton did not converge")
+
+    def solve(self, load, start: State) -> State:
+        """Equilibrium at load = (time [s], fraction of that load) from the converged `start`,
+        with its contact set updated."""
+        active = dict(start.active)
+        for _ in range(MAX_ACTIVE_SET_PASSES):
+            cons = list(active)
+            phi, theta, lam = self.newton(load, start, cons, np.array([active[c] for c in cons]))
+            active = dict(zip(cons, lam))
+            frame = self.frame(phi)
+            if self._drop_one(active, frame):
+                continue
+            new = [c for g, c in self.violations(frame) if g < -FEASIBILITY and c not in active]
+            if not new:
+                return State(phi, theta, active)
+            active.update({c: 0.0 for c in _one_per_zone(new)})
+        raise NotConverged("active set did not settle")
+
+    def _drop_one(self, active, frame) -> bool:
+        """Open the contact pulling the most (multiplier < 0), or an edge whose foot left its segment."""
+        for c in active:
+            if c[0] == "edge" and not 0.0 <= self.foot(c, frame) <= 1.0:
+                del active[c]
+                return True
+        worst = min(active, key=active.get, default=None)
+        if worst is not None and active[worst] < 0:
+            del active[worst]
+            return True
+        return False
+
+
+def _woodbury(main, off, terms, rhs):
+    """Solve (T + sum c v v^T) x = rhs, T symmetric tridiagonal (main, off), for the columns of rhs."""
+    ab = np.vstack([np.concatenate([[0.0], off]), main, np.concatenate([off, [0.0]])])
+    try:
+        solve = lambda b: solve_banded((1, 1), ab, b)
+        x = solve(rhs)
+        if not terms:
+            return x
+        U = np.column_stack([v for _, v in terms])
+        z = solve(U)
+        cap = np.diag([1.0 / c for c, _ in terms]) + U.T @ z
+        return x - z @ _small_solve(cap, U.T @ x)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise NotConverged(f"singular Newton system: {exc}") from exc
+
+
+def _small_solve(a, b):
+    """Dense solve of a small system (a few contacts)."""
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError as exc:
+        raise NotConverged(f"degenerate contact set: {exc}") from exc
+
+
+def _zone_minima(gaps):
+    """1-based indices k of the local minima of gaps along the finger that penetrate."""
+    g = np.concatenate([[np.inf], gaps, [np.inf]])
+    k = np.flatnonzero((g[1:-1] < -FEASIBILITY) & (g[1:-1] <= g[:-2]) & (g[1:-1] <= g[2:]))
+    return (k + 1).tolist()
+
+
+def _one_per_zone(new):
+    """The deepest new constraint of each obstacle (a zone's node and edge views are one contact)."""
+    seen, out = set(), []
+    for c in new:
+        if c[2] not in seen:
+            seen.add(c[2])
+            out.append(c)
+    return out
+
+
+# ----------------------------------------------------------------------------- load path and output
+
+class ContactPath:
+    """Load continuation of the discrete elastica with contact: call `step(t)` with increasing t [s]."""
+
+    def __init__(self, scenario: Scenario, n_segments: int = 200):
+        self.rod = DiscreteRod(scenario, n_segments)
+        self.state = State(np.zeros(n_segments), 0.0)
+        self.load, self.solves = None, 0
+
+    def step(self, t: float) -> model.Shape:
+        """Equilibrium at the load of time t [s], continued from the previous step."""
+        start = self.load or (t, 0.0)  # the first step ramps its load up from the straight, unloaded rod
+        self.state = self._advance(start, (t, 1.0), self.state, 0)
+        self.load = (t, 1.0)
+        return self.shape()
+
+    def _advance(self, lo, hi, state, depth):
+        # a failed step is split in two: contacts that open or close need smaller load increments
+        try:
+            self.solves += 1
+            return self.rod.solve(hi, state)
+        except NotConverged as exc:
+            if depth >= MAX_SUBSTEP_DEPTH:
+                raise ModelRangeError(f"contact not resolved: {exc} at t = {hi[0]:.6g} s") from exc
+        mid = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2)
+        return self._advance(mid, hi, self._advance(lo, mid, state, depth + 1), depth + 1)
+
+    def shape(self) -> model.Shape:
+        """The current equilibrium as a model.Shape (nodes, node curvatures, net contact force)."""
+        rod, st = self.rod, self.state
+        frame = rod.frame(st.phi)
+        _check_self_contact(rod, frame[2])
+        mu = rod.mu(self.load, st.theta)[0]
+        return model.Shape(np.linspace(0, rod.L, rod.n + 1), frame[2][:, 0] * rod.L, -frame[2][:, 1] * rod.L,
+                           _node_curvature(rod, st.phi, mu) / rod.L, st.theta,
+                           self.contact_force(frame), _describe(rod, st.active, frame))
+
+    def contact_force(self, frame) -> np.ndarray:
+        """Net force of the finger on the obstacles, world (x, y, z) [N]."""
+        total = np.zeros(2)
+        for c, lam in self.state.active.items():
+            total += lam * _direction(self.rod, c, frame)
+        scale = self.rod.EI / self.rod.L**2
+        return np.array([total[0], 0.0, -total[1]]) * scale
+
+
+def _direction(rod, c, frame):
+    """Unit direction of the force of the finger on the obstacle at contact c, in (u, v)."""
+    t, nu, nodes = frame
+    if c[0] == "node":
+        return -_point_box(nodes[c[1]], rod.boxes[c[2]])[1]
+    return c[4] * nu[c[1] - 1]
+
+
+def _node_curvature(rod, phi, mu):
+    """Scaled curvature at the nodes: central differences inside, M / EI at the free tip."""
+    inner = np.diff(phi) / rod.ds
+    quarter = phi[0] / (rod.ds / 2)  # the clamp half-segment's curvature, at s = ds / 4
+    root = quarter - (inner[0] - quarter) / 3  # linear extrapolation to s = 0
+    return np.concatenate([[root], inner, [mu]])
+
+
+def _check_self_contact(rod, nodes):
+    """Raise where the finger would touch itself, which this reference does not model."""
+    skip = int(np.ceil(2 * rod.radius / rod.ds)) + 2
+    d = np.hypot(*(nodes[:, None, :] - nodes[None, :, :]).transpose(2, 0, 1))
+    far = np.abs(np.subtract.outer(np.arange(rod.n + 1), np.arange(rod.n + 1))) > skip
+    if np.any(d[far] < 2 * rod.radius):
+        raise ModelRangeError("self-contact: the finger touches itself, which the reference does not model")
+
+
+def _feature(rod, c, frame):
+    if c[0] == "edge":
+        return "edge"
+    dist, n, Hd = _point_box(frame[2][c[1]], rod.boxes[c[2]])
+    if np.any(Hd):
+        return "edge"
+    return {(0, -1): "top face", (0, 1): "bottom face", (-1, 0): "-x face", (1, 0): "+x face"}[tuple(n.astype(int))]
+
+
+def _describe(rod, active, frame) -> str:
+    """Human-readable list of the closed contacts, e.g. 'obstacle 0 edge at s = 71.5 mm'."""
+    if not active:
+        return "none"
+    items = sorted((rod.boxes[c[2]][4], _feature(rod, c, frame), c[1] - (0.5 if c[0] == "edge" else 0)) for c in active)
+    text = [f"obstacle {b} {feat} at s = {k * rod.ds * rod.L * 1e3:.1f} mm" + (" (tip)" if k == rod.n else "")
+            for b, feat, k in items]
+    return f"frictionless contact (discrete elastica, N = {rod.n}): " + "; ".join(text)
+
+
+def equilibrium(scenario: Scenario, t: float, n_segments: int = 200, n_path: int = 40) -> model.Shape:
+    """Static equilibrium at the load of time t [s] along the same load path as model.equilibrium."""
+    knots = [k for k in model._schedule_knots(scenario) if k < t]
+    path = ContactPath(scenario, n_segments)
+    for ti in np.union1d(np.linspace(0.0, t, n_path + 1), knots):
+        shape = path.step(float(ti))
+    return shape
+
+
+def discretisation_error(scenario: Scenario, t: float, n_segments: int = 200) -> dict:
+    """Tip angle [rad] and contact force magnitude [N] at N and 2N segments, their Richardson
+    extrapolation (second order) and the estimated error of the N-segment values."""
+    coarse, fine = (equilibrium(scenario, t, n) for n in (n_segments, 2 * n_segments))
+    out = {}
+    for name, get in (("tip_angle", lambda s: s.tip_angle), ("force", lambda s: float(np.linalg.norm(s.contact_force)))):
+        a, b = get(coarse), get(fine)
+        extrapolated = b + (b - a) / 3
+        out[name] = {"N": a, "2N": b, "extrapolated": extrapolated, "error_N": a - extrapolated}
+    return out
