@@ -44,7 +44,7 @@ def _plugins() -> dict[str, str]:
         print(f"trhbench: cannot read {GROUP} entry points: {exc}", file=sys.stderr)
         return {}
     # builtins keep their name: a plugin cannot silently replace a published engine
-    return {ep.name: f"{ep.module}:{ep.attr}" for ep in found if ep.name not in BUILTIN}
+    return {ep.name: ep.value.partition("[")[0].strip() for ep in found if ep.name not in BUILTIN}  # no extras
 
 
 def _from_environment() -> dict[str, str]:
