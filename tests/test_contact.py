@@ -80,3 +80,71 @@ def test_large_deflection_body_contact_matches_segmentwise_bvp():
     assert math.degrees(theta) > 90  # large deflection
     assert shape.tip_angle == pytest.approx(theta, rel=5e-3)
     assert shape.contact_force[[0, 2]] == pytest.approx(force, rel=5e-3)
+
+
+def test_body_contact_converges_at_second_order():
+    # errors against the independent solution at N, 2N, 4N: observed order of the force and tip angle
+    sc = moment_scenario("20 mN*m", obstacles=EDGE_BOX)
+    theta, force = segmentwise_bvp(sc, EDGE)
+    shapes = [contact.equilibrium(sc, 0.3, n) for n in (25, 50, 100)]
+    tip = [abs(s.tip_angle / theta - 1) for s in shapes]
+    push = [abs(np.linalg.norm(s.contact_force) / np.linalg.norm(force) - 1) for s in shapes]
+    for err in (tip, push):
+        order = math.log2(err[0] / err[2]) / 2
+        assert 1.7 < order < 2.5
+
+
+def test_grasp_cube_converges_at_second_order_to_the_exact_tip_contact():
+    sc = spec.load("scenarios/grasp_cube.toml")
+    exact = model.equilibrium(sc, sc.simulation.duration).tip_angle
+    err = [contact.equilibrium(sc, 1.0, n).tip_angle - exact for n in (50, 100)]
+    assert math.log2(err[0] / err[1]) == pytest.approx(2.0, abs=0.1)
+
+
+def test_discretisation_error_estimate_brackets_the_true_error():
+    sc = moment_scenario("20 mN*m", obstacles=EDGE_BOX)
+    theta, _ = segmentwise_bvp(sc, EDGE)
+    est = contact.discretisation_error(sc, 0.3, n_segments=50)["tip_angle"]
+    true_error = est["N"] - theta
+    assert abs(est["error_N"] - true_error) < 0.3 * abs(true_error)
+
+
+def test_contact_opens_when_the_load_is_taken_off():
+    # the moment rises into contact, then falls back: the finger leaves the block and is a free arc again
+    moment = "{ times = [0, 0.1, 0.2, 0.3], values = ['0 N*m', '20 mN*m', '20 mN*m', '2 mN*m'] }"
+    sc = moment_scenario(moment, obstacles=EDGE_BOX)
+    path = model.QuasiStatic(sc)
+    shapes = [path.step(t) for t in np.linspace(0, 0.3, 31)]
+    assert "edge" in shapes[15].contact and shapes[-1].contact == "none"
+    assert shapes[-1].tip_angle == pytest.approx(2e-3 * sc.finger.length / sc.finger.bending_stiffness, rel=1e-9)
+    assert np.all(shapes[-1].contact_force == 0)
+
+
+def test_edge_and_tip_contacts_at_once():
+    # a second block in front catches the tip while the body rests on the first block's edge
+    front = "[[obstacles]]\nsize = [0.02, 0.04, 0.02]\nposition = [0.05, 0, -0.075]\n"
+    sc = moment_scenario("30 mN*m", obstacles=EDGE_BOX + front)
+    shape = model.equilibrium(sc, 0.3)
+    assert "obstacle 0 edge" in shape.contact and "obstacle 1" in shape.contact
+    assert np.all(contact_gaps(sc, shape) > -1e-9)
+
+
+def contact_gaps(sc, shape):
+    """Distance of the rounded finger's surface to each box, at the reported nodes [m]."""
+    r = sc.finger.thickness / 2
+    return np.array([np.min(model._box_distance(b, shape.x, shape.z)) - r for b in model._boxes(sc)])
+
+
+@pytest.mark.parametrize("name", ["grasp_cube", "wrap_edge"])
+def test_shipped_contact_scenarios_in_under_ten_seconds(name):
+    sc = spec.load(f"scenarios/{name}.toml")
+    start = time.perf_counter()
+    shape = model.equilibrium(sc, sc.simulation.duration)
+    assert time.perf_counter() - start < 10
+    assert np.linalg.norm(shape.contact_force) > 0.1
+
+
+def test_wrap_edge_is_a_body_contact():
+    sc = spec.load("scenarios/wrap_edge.toml")
+    shape = model.equilibrium(sc, sc.simulation.duration)
+    assert shape.contact.count("obstacle") == 1 and "edge" in shape.contact and "(tip)" not in shape.contact

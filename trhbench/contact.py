@@ -123,11 +123,13 @@ class DiscreteRod:
         return m(theta), (m(theta + eps) - m(theta - eps)) / (2 * eps)
 
     def frame(self, phi):
-        """Tangents, normals (rotated +90 deg) of the segments and the N + 1 nodes (scaled)."""
+        """Tangents, normals (rotated +90 deg) of the segments, the N + 1 nodes (scaled) and the
+        curvature at the segment midpoints (central differences; the clamp mirrors phi to -phi)."""
         t = np.column_stack([np.cos(phi), np.sin(phi)])
         nu = np.column_stack([-t[:, 1], t[:, 0]])
         nodes = np.vstack([np.zeros(2), np.cumsum(self.ds * t, axis=0)])
-        return t, nu, nodes
+        ext = np.concatenate([[-phi[0]], phi, [2 * phi[-1] - phi[-2]]])
+        return t, nu, nodes, (ext[2:] - ext[:-2]) / (2 * self.ds)
 
     # ------------------------------------------------------------------------- constraints
 
@@ -140,7 +142,7 @@ class DiscreteRod:
 
     def _node_gap(self, c, frame):
         # node k moves by ds nu_j per unit phi_j for j < k
-        t, nu, nodes = frame
+        t, nu, nodes, kappa = frame
         k = c[1]
         dist, n, Hd = _point_box(nodes[k], self.boxes[c[2]])
         grad, diag = np.zeros(self.n), np.zeros(self.n)
@@ -156,7 +158,7 @@ class DiscreteRod:
 
     def _edge_gap(self, c, frame):
         # distance a = nu_k . (corner - node_{k-1}) of a box corner from the line of segment k
-        t, nu, nodes = frame
+        t, nu, nodes, kappa = frame
         j, side = c[1] - 1, c[4]  # segment k spans nodes k-1..k; python index j = k - 1
         e = _corners(self.boxes[c[2]])[c[3]] - nodes[j]
         a = nu[j] @ e
@@ -169,17 +171,35 @@ class DiscreteRod:
         unit = np.zeros(self.n)
         unit[j] = 1.0
         terms = [(0.5 * side, unit + w), (-0.5 * side, unit - w)]  # e w^T + w e^T
-        return side * a - self.radius, side * grad, side * diag, terms
+        bulge, dbulge = self._bulge(j, t[j] @ e / self.ds, a, frame)
+        return side * (a + bulge) - self.radius, side * (grad + dbulge), side * diag, terms
+
+    def _bulge(self, j, xi, a, frame):
+        """How far the curve lies beyond segment j's chord at foot xi, away from its centre of
+        curvature (xi (1 - xi) ds^2 kappa / 2), and its gradient; its Hessian is O(ds^2), left out."""
+        t, nu, _, kappa = frame
+        ds, n = self.ds, self.n
+        bulge = xi * (1 - xi) * ds**2 * kappa[j] / 2
+        dxi, dkappa = np.zeros(n), np.zeros(n)
+        dxi[:j] = -(nu[:j] @ t[j])
+        dxi[j] = a / ds
+        if j == 0:
+            dkappa[:2] = 1 / (2 * ds)  # mirrored clamp: kappa_0 = (phi_1 + phi_0) / 2 ds
+        elif j == n - 1:
+            dkappa[j - 1:] = [-1 / ds, 1 / ds]
+        else:
+            dkappa[j - 1], dkappa[j + 1] = -1 / (2 * ds), 1 / (2 * ds)
+        return bulge, (1 - 2 * xi) * ds**2 * kappa[j] / 2 * dxi + xi * (1 - xi) * ds**2 / 2 * dkappa
 
     def foot(self, c, frame):
         """Where along segment k the corner's foot lies (0..1 on the segment)."""
-        t, _, nodes = frame
+        t, _, nodes, _ = frame
         e = _corners(self.boxes[c[2]])[c[3]] - nodes[c[1] - 1]
         return float(t[c[1] - 1] @ e) / self.ds
 
     def violations(self, frame):
         """Penetrating constraints, the deepest of each contact zone first: [(gap, constraint)]."""
-        t, nu, nodes = frame
+        t, nu, nodes, kappa = frame
         out = []
         for b, box in enumerate(self.boxes):
             gaps = _points_box(nodes[1:], box) - self.radius
@@ -187,7 +207,9 @@ class DiscreteRod:
             for ci, corner in enumerate(_corners(box)):
                 e = corner - nodes[:-1]
                 a, xi = np.sum(nu * e, axis=1), np.sum(t * e, axis=1) / self.ds
-                gaps = np.where((xi > 0) & (xi < 1), np.abs(a) - self.radius, np.inf)
+                side = np.where(a >= 0, 1.0, -1.0)
+                gap = side * (a + xi * (1 - xi) * self.ds**2 * kappa / 2) - self.radius
+                gaps = np.where((xi > 0) & (xi < 1), gap, np.inf)
                 out += [(gaps[k - 1], ("edge", k, b, ci, float(np.sign(a[k - 1])))) for k in _zone_minima(gaps)]
         return sorted(out, key=lambda o: o[0])
 
@@ -201,7 +223,7 @@ class DiscreteRod:
         algebra: O(n m) per step for m contacts)."""
         n, m = self.n, len(active)
         frame = self.frame(phi)
-        tang, nu, _ = frame
+        tang, nu = frame[:2]
         mu, dmu = self.mu(load, theta)
         q = self.q * load[1]
         r_phi, main, off = self.bending(phi)
@@ -214,17 +236,40 @@ class DiscreteRod:
         rhs = -r_phi
         rhs[-1] -= dmu * r_theta / c_theta
         G, g, terms = np.zeros((m, n)), np.zeros(m), []
+        B = np.zeros((m, n))  # d(residual) / d(multiplier): G plus the cell correction of edge contacts
         for i, c in enumerate(active):
             g[i], G[i], diag, rank_one = self.constraint(c, frame)
-            r_phi -= lam[i] * G[i]
-            rhs += lam[i] * G[i]
+            B[i] = G[i] + self.cell_correction(c, frame)
+            r_phi -= lam[i] * B[i]
+            rhs += lam[i] * B[i]
             main -= lam[i] * diag
             terms += [(-lam[i] * coef, v) for coef, v in rank_one if coef * lam[i] != 0]
         norm = max(np.max(np.abs(r_phi)), abs(r_theta), np.max(np.abs(g), initial=0.0))
-        y = _woodbury(main, off, terms, np.column_stack([rhs, G.T]))
+        y = _woodbury(main, off, terms, np.column_stack([rhs, B.T]))
         dlam = _small_solve(G @ y[:, 1:], -g - G @ y[:, 0]) if m else np.zeros(0)
         dphi = y[:, 0] + y[:, 1:] @ dlam
         return norm, dphi, (dphi[-1] - r_theta) / c_theta, dlam
+
+    def cell_correction(self, c, frame):
+        """Generalised force per unit multiplier that makes a point force inside a joint's cell exact.
+
+        A joint's rotation stands for the integral of the curvature over its cell (segment midpoint to
+        midpoint), taken by the midpoint rule; a point force at s_c inside the cell kinks the moment
+        there, and the rule misses J d^2 / 2 (J the jump of dm/ds, d the distance from s_c to the
+        segment midpoint). Without it the error is O(ds^2) with a factor that jumps with where s_c falls
+        in its cell, so that refinement does not converge smoothly."""
+        out = np.zeros(self.n)
+        if c[0] != "edge":
+            return out  # node contacts sit at the cell centre: a smooth O(ds^2), like the loads
+        xi = self.foot(c, frame)
+        joint = c[1] - 1 if xi < 0.5 else c[1]
+        if joint >= self.n:
+            return out  # the tip half-cell: the tip angle equation uses M / EI there
+        extra = -c[4] * ((xi - 0.5) * self.ds) ** 2 / 2  # rotation per unit multiplier (J = -side lambda)
+        out[joint] = -extra * self.K[joint]
+        if joint >= 1:
+            out[joint - 1] = extra * self.K[joint]
+        return out
 
     def newton(self, load, start: State, active, lam0):
         """Equilibrium with `active` contacts closed, from `start`: (phi, theta, multipliers)."""
@@ -359,10 +404,12 @@ class ContactPath:
 
 def _direction(rod, c, frame):
     """Unit direction of the force of the finger on the obstacle at contact c, in (u, v)."""
-    t, nu, nodes = frame
+    t, nu, nodes, kappa = frame
     if c[0] == "node":
         return -_point_box(nodes[c[1]], rod.boxes[c[2]])[1]
-    return c[4] * nu[c[1] - 1]
+    j, xi = c[1] - 1, rod.foot(c, frame)
+    angle = np.arctan2(nu[j][1], nu[j][0]) + (xi - 0.5) * rod.ds * kappa[j]  # the curve's normal at the foot
+    return c[4] * np.array([np.cos(angle), np.sin(angle)])
 
 
 def _node_curvature(rod, phi, mu):
