@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+import trhbench
+
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
 PACKAGE_DIR = PYPROJECT["tool"]["setuptools"]["package-dir"]
@@ -93,4 +95,6 @@ def test_wheel_holds_the_scenarios_and_their_schema(wheel):
 def test_wheel_declares_the_bench_command_and_an_spdx_license(wheel):
     info = next(n for n in wheel.namelist() if n.endswith(".dist-info/METADATA")).rsplit("/", 1)[0]
     assert "bench = trhbench.cli:main" in wheel.read(f"{info}/entry_points.txt").decode()
-    assert "License-Expression: MIT" in wheel.read(f"{info}/METADATA").decode().splitlines()
+    metadata = wheel.read(f"{info}/METADATA").decode().splitlines()
+    assert "License-Expression: MIT" in metadata
+    assert f"Version: {trhbench.__version__}" in metadata, "the wheel's version is trhbench.__version__"
