@@ -31,7 +31,7 @@ from trhbench.torque import ModelRangeError
 
 FEASIBILITY = 1e-10  # allowed penetration (scaled by L): 0.01 um on a 100 mm finger
 RESIDUAL = 1e-11  # Newton tolerance on the scaled equilibrium equations
-MAX_ACTIVE_SET_PASSES = 60
+MAX_ACTIVE_SET_PASSES = 20
 MAX_SUBSTEP_DEPTH = 10
 NORMALS = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # -u, +u, -v, +v faces
 
@@ -274,7 +274,7 @@ class DiscreteRod:
     def newton(self, load, start: State, active, lam0):
         """Equilibrium with `active` contacts closed, from `start`: (phi, theta, multipliers)."""
         phi, theta, lam = start.phi.copy(), start.theta, np.asarray(lam0, float).copy()
-        for _ in range(40):
+        for _ in range(25):
             norm, dphi, dtheta, dlam = self.newton_step(load, phi, theta, active, lam)
             if norm < RESIDUAL:
                 return phi, theta, lam
