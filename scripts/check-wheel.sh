@@ -42,7 +42,11 @@ step "bench run --scenario fold_inflation --backend analytic --quick"
 test -s "$tmp/run/results.json" || { echo "check-wheel: no results.json written" >&2; exit 1; }
 "$tmp/venv/bin/python" - "$tmp/run/results.json" <<'EOF'
 import json, sys
-records = json.load(open(sys.argv[1]))["records"]
-assert records and all(r["status"] == "ok" for r in records), [r["status"] for r in records]
+doc = json.load(open(sys.argv[1]))
+assert doc["records"] and all(r["status"] == "ok" for r in doc["records"]), [r["status"] for r in doc["records"]]
+assert doc["manifest"]["commit"] is None, "an installed trhbench has no git commit"
 EOF
+step "bench report --publish"
+"$tmp/venv/bin/bench" report "$tmp/run" --publish "$tmp/published" > /dev/null
+test -s "$tmp/published/summary.md" || { echo "check-wheel: bench report --publish wrote no summary" >&2; exit 1; }
 step "ok"
