@@ -9,7 +9,10 @@ half a segment before phi_1. Bending energy sum_k EI (phi_{k+1} - phi_k)^2 / (2 
 h_k = ds; the actuator's uniform internal moment M does the work M phi_N; gravity less buoyancy acts
 at the segment midpoints. Non-penetration: every node stays h/2 away from every box, and every box
 corner (a box edge along y) h/2 away from every segment (the distance between a polyline and a
-convex polygon is attained at a vertex of one of them). Contact forces are the Lagrange multipliers.
+convex polygon is attained at a vertex of one of them). A corner inside a segment is measured
+against the curved centreline (the chord's bulge, xi (1 - xi) ds^2 kappa / 2) and the cell's
+quadrature of the point force's moment kink is corrected, so that interior contacts converge at
+second order like the rest. Contact forces are the Lagrange multipliers.
 
 The flexor's M depends on the tip angle theta, so it is not a potential: the equations solved are
 the equilibrium (KKT) equations with theta as an unknown, by Newton with the exact Jacobian, the set
