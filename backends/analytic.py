@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from trhbench import model
+from trhbench.torque import ModelRangeError
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.fields import Integer, Quantity
 from trhbench import units
@@ -24,12 +25,18 @@ class QuasiStaticElastica(Backend):
 
     def build(self) -> None:
         self.path = model.QuasiStatic(self.scenario)
-        self.shape = self.path.step(0.0)
+        self.shape = self._step(0.0)
         self.notes.append("quasi-static: no inertia, drag or added mass (they vanish at equilibrium)")
 
     def advance(self, t_s: float) -> None:
-        self.shape = self.path.step(t_s)
+        self.shape = self._step(t_s)
         self.steps = self.path.solves
+
+    def _step(self, t_s: float):
+        try:
+            return self.path.step(t_s)
+        except ModelRangeError as exc:  # the reference's own limit: no number to give, not a failure
+            raise Unsupported(f"no reference can be had at t = {t_s:g} s: {exc}") from exc
 
     def observe(self) -> Observation:
         sh, n = self.shape, self.settings["points"]

@@ -1,6 +1,8 @@
-"""Metrics: every number in a result is computed here, once, the same way for every backend."""
+"""Metrics: every number in a result is declared once (`registry.METRICS`) and computed here, the
+same way for every backend."""
 
-from trhbench.metrics.core import (METRIC_NAMES, circle_fit, compute, curvature_profile, reference,
-                                   tip_angle_from_centreline)
+from trhbench.metrics.core import circle_fit, curvature_profile, tip_angle_from_centreline
+from trhbench.metrics.registry import METRIC_NAMES, METRICS, Metric, compute
 
-__all__ = ["METRIC_NAMES", "circle_fit", "compute", "curvature_profile", "reference", "tip_angle_from_centreline"]
+__all__ = ["METRICS", "METRIC_NAMES", "Metric", "circle_fit", "compute", "curvature_profile",
+           "tip_angle_from_centreline"]

@@ -1,64 +1,12 @@
-"""Final-state metrics against the analytic reference, and runtime metrics.
+"""Geometry of recorded centrelines: tip angle, curvature, circle fit, and final-state shape errors.
 
-The reference is the planar elastica at the final load, followed along the load path
-(`trhbench.model.equilibrium`): a static equilibrium, so scenarios hold their final load long
-enough for dynamic engines to settle.
+Every metric built on these is declared in `metrics/registry.py`.
 """
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
-
-from trhbench import model
-from trhbench.spec import Scenario
-from trhbench.torque import ModelRangeError
-
-METRIC_NAMES = (
-    "tip_angle_deg", "tip_angle_ref_deg", "tip_angle_error_pct", "curvature_error_rel",
-    "tip_position_error_rel", "contact_force_n", "contact_force_ref_n", "contact_force_error_pct",
-    "wall_s", "setup_s", "sim_time_s", "steps", "realtime_factor",
-)
-
-
-@dataclass(frozen=True)
-class Reference:
-    """Reference final state of a scenario, or why there is none (`problem`)."""
-
-    shape: model.Shape | None
-    problem: str = ""
-
-    @property
-    def tip_angle_deg(self):
-        return None if self.shape is None else math.degrees(self.shape.tip_angle)
-
-    @property
-    def contact_force_n(self):
-        return None if self.shape is None else float(np.linalg.norm(self.shape.contact_force))
-
-    def to_dict(self) -> dict:
-        if self.shape is None:
-            return {"problem": self.problem}
-        sh = self.shape
-        return {"tip_angle_deg": self.tip_angle_deg, "contact_force_n": self.contact_force_n,
-                "contact": sh.contact, "model": "planar elastica (solve_bvp), load-path continuation",
-                "shape": {"s_m": sh.s.tolist(), "x_m": sh.x.tolist(), "z_m": sh.z.tolist(),
-                          "curvature_1pm": sh.curvature.tolist()}}
-
-
-@functools.lru_cache(maxsize=64)
-def _reference_cached(scenario: Scenario) -> Reference:
-    try:
-        return Reference(model.equilibrium(scenario, scenario.simulation.duration))
-    except ModelRangeError as exc:
-        return Reference(None, str(exc))
-
-
-def reference(scenario: Scenario) -> Reference:
-    """The scenario's reference final state (cached per scenario)."""
-    return _reference_cached(scenario)
 
 
 def _segment_angles(x, z) -> np.ndarray:
@@ -98,12 +46,6 @@ def circle_fit(x, z) -> tuple[float, float]:
     return r, float(np.abs(np.hypot(x - cx / 2, z - cz / 2) - r).max())
 
 
-def _pct(value, ref):
-    if value is None or ref is None or abs(ref) < 1e-12:
-        return None
-    return 100.0 * (value - ref) / abs(ref)
-
-
 def final_curvature(frame: dict) -> tuple[np.ndarray, np.ndarray]:
     """(arclength [m], curvature [1/m]) of a recorded frame: the engine's own discrete curvature
     when it reported one, else differentiated from the centreline."""
@@ -112,43 +54,27 @@ def final_curvature(frame: dict) -> tuple[np.ndarray, np.ndarray]:
     return curvature_profile(frame["x_m"], frame["z_m"])
 
 
-def shape_metrics(ref: Reference, x, z, tip_angle_rad, length: float, curvature=None) -> dict:
-    """Tip angle, curvature and tip position of a final centreline against the reference.
+def shape_metrics(ref, final: dict, length: float) -> dict:
+    """Tip angle, curvature and tip position of a final frame against the static reference.
 
-    curvature : (s [m], kappa [1/m]) or None to differentiate the centreline
+    ref : a `trhbench.reference.Reference`; final : a recorded frame; length : finger length [m]
     """
-    tip = tip_angle_rad if tip_angle_rad is not None else tip_angle_from_centreline(x, z)
-    out = {"tip_angle_deg": math.degrees(tip), "tip_angle_ref_deg": ref.tip_angle_deg}
-    out["tip_angle_error_pct"] = _pct(out["tip_angle_deg"], ref.tip_angle_deg)
-    out["curvature_error_rel"] = out["tip_position_error_rel"] = None
-    if ref.shape is None or len(x) < 3:
+    x, z = final["x_m"], final["z_m"]
+    tip = final.get("tip_angle_rad")
+    tip = tip if tip is not None else tip_angle_from_centreline(x, z)
+    out = {"tip_angle_deg": math.degrees(tip), "curvature_error_rel": None, "tip_position_error_rel": None}
+    ref_tip = ref.tip_angle_deg
+    out["tip_angle_error_pct"] = None if ref_tip is None or abs(ref_tip) < 1e-12 else \
+        100.0 * (out["tip_angle_deg"] - ref_tip) / abs(ref_tip)
+    shape = ref.shape
+    if shape is None or len(x) < 3:
         return out
-    s, kappa = curvature if curvature is not None else curvature_profile(x, z)
-    kappa_ref = np.interp(s, ref.shape.s, ref.shape.curvature)
-    scale = float(np.mean(np.abs(ref.shape.curvature)))
+    s, kappa = final_curvature(final)
+    scale = float(np.mean(np.abs(shape["curvature_1pm"])))
     if scale > 1e-9:
+        kappa_ref = np.interp(s, shape["s_m"], shape["curvature_1pm"])
         out["curvature_error_rel"] = float(np.sqrt(np.mean((kappa - kappa_ref) ** 2)) / scale)
-    dtip = math.hypot(x[-1] - ref.shape.x[-1], z[-1] - ref.shape.z[-1])
-    out["tip_position_error_rel"] = dtip / length
-    return out
-
-
-def compute(scenario: Scenario, final: dict, timing: dict) -> dict:
-    """All metrics of a finished case.
-
-    final : the last observation as recorded ({x_m, z_m, tip_angle_rad, contact_force_n})
-    timing : {wall_s, setup_s, sim_time_s, steps}
-    """
-    ref = reference(scenario)
-    out = shape_metrics(ref, final["x_m"], final["z_m"], final.get("tip_angle_rad"), scenario.finger.length,
-                        final_curvature(final))
-    force = final.get("contact_force_n")
-    out["contact_force_n"] = None if force is None else float(np.linalg.norm(force))
-    out["contact_force_ref_n"] = ref.contact_force_n if scenario.obstacles else None
-    out["contact_force_error_pct"] = _pct(out["contact_force_n"], out["contact_force_ref_n"])
-    out.update(timing)
-    wall = timing.get("wall_s") or 0.0
-    out["realtime_factor"] = timing["sim_time_s"] / wall if wall > 0 else None
+    out["tip_position_error_rel"] = math.hypot(x[-1] - shape["x_m"][-1], z[-1] - shape["z_m"][-1]) / length
     return out
 
 

@@ -60,3 +60,19 @@ def scenario_file(tmp_path):
         return path
 
     return write
+
+
+@pytest.fixture(autouse=True, scope="session")
+def reference_cache(tmp_path_factory):
+    """One reference cache for the test session: each scenario's references are computed once, and
+    never taken from (or left in) the user's cache."""
+    import os
+
+    path = tmp_path_factory.mktemp("reference-cache")
+    old = os.environ.get("TRHBENCH_CACHE")
+    os.environ["TRHBENCH_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("TRHBENCH_CACHE", None)
+    else:
+        os.environ["TRHBENCH_CACHE"] = old

@@ -1,30 +1,15 @@
 """Markdown comparison tables of a run: one table per scenario."""
 from __future__ import annotations
 
-COLUMNS = (  # (header, metric key, format)
-    ("tip angle [deg]", "tip_angle_deg", "{:.1f}"),
-    ("ref [deg]", "tip_angle_ref_deg", "{:.1f}"),
-    ("tip err [%]", "tip_angle_error_pct", "{:+.2f}"),
-    ("curv err [rel]", "curvature_error_rel", "{:.3f}"),
-    ("tip pos err [L]", "tip_position_error_rel", "{:.4f}"),
-    ("force [N]", "contact_force_n", "{:.4f}"),
-    ("ref [N]", "contact_force_ref_n", "{:.4f}"),
-    ("force err [%]", "contact_force_error_pct", "{:+.1f}"),
-    ("RTF", "realtime_factor", "{:.3g}"),
-    ("wall [s]", "wall_s", "{:.3g}"),
-    ("setup [s]", "setup_s", "{:.3g}"),
-)
+from trhbench.metrics.registry import METRIC_NAMES, fmt, table_metrics
 
 
-def _cell(record: dict, key: str, fmt: str) -> str:
-    value = (record.get("metrics") or {}).get(key)
-    return "—" if value is None else fmt.format(value)
+def _cell(record: dict, key: str) -> str:
+    return fmt(key, (record.get("metrics") or {}).get(key))
 
 
 def _extras(record: dict) -> str:
     """Backend-specific metrics beyond the common ones (e.g. particles, particle_steps_per_s)."""
-    from trhbench.metrics import METRIC_NAMES
-
     extra = {k: v for k, v in (record.get("metrics") or {}).items() if k not in METRIC_NAMES and v is not None}
     return ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in sorted(extra.items())) or "—"
 
@@ -43,10 +28,11 @@ def _status(record: dict) -> str:
 
 def scenario_table(records: list[dict]) -> str:
     """Markdown table of one scenario's records."""
-    head = ["backend", "status", *[c[0] for c in COLUMNS], "extra", "settings"]
+    columns = table_metrics()
+    head = ["backend", "status", *[m.label for m in columns], "extra", "settings"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in records:
-        cells = [r["backend"], _status(r), *[_cell(r, key, fmt) for _, key, fmt in COLUMNS], _extras(r), _settings(r)]
+        cells = [r["backend"], _status(r), *[_cell(r, m.name) for m in columns], _extras(r), _settings(r)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -59,7 +45,8 @@ def markdown(doc: dict) -> str:
            f"- commit: `{info.get('commit')}`{' (dirty)' if info.get('dirty') else ''}, date {info.get('date_utc')}",
            f"- machine: {info.get('cpu')} ({info.get('cpu_count')} cores), {info.get('platform')}, Python {info.get('python')}",
            "- versions: " + ", ".join(f"{k} {v}" for k, v in info.get("versions", {}).items() if v), "",
-           "Errors are against the planar elastica at the final load (see docs/metrics.md). "
+           "Final-state errors are against the planar elastica at the final load, trajectory errors (traj, "
+           "max dev, peak) against the dynamic reference (see docs/metrics.md). "
            "RTF = simulated time / stepping wall time; setup (model build, JIT, meshing) is apart.", ""]
     by_scenario: dict[str, list] = {}
     for r in doc["records"]:

@@ -21,14 +21,14 @@ from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from trhbench import metrics, spec
+from trhbench import metrics, reference, spec
 from trhbench.backends import registry
-from trhbench.metrics.core import tip_angle_series
+from trhbench.metrics.core import final_curvature, tip_angle_series
 
 MAX_FRAMES = 60  # frames kept for the viewer, evenly spaced over the run
 MAX_POINTS = 41  # centreline points kept per viewer frame
 # Imported once in the fork server, so a case's process starts without re-importing numpy/scipy.
-PRELOAD = ["trhbench.worker", "trhbench.model", "trhbench.backends.base"]
+PRELOAD = ["trhbench.worker", "trhbench.model", "trhbench.backends.base", "trhbench.simulate"]
 # One case, one core: threaded BLAS made 40-80-link chains 5-10x slower on a 2-core machine, and
 # parallel sweeps run cases side by side instead. Set before the fork server or a worker starts.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -152,7 +152,66 @@ def run_case(case: Case, live: Live | None = None) -> dict:
     if missing:
         return _record(scenario, case, {"status": "skipped", "message": f"not installed: {', '.join(missing)}"})
     raw = _spawn(case, live or Live())
-    return _record(scenario, case, raw)
+    ref = reference_for(scenario, case.timeout_s, live) if raw["status"] == "ok" else None
+    return _record(scenario, case, raw, ref)
+
+
+DYNAMIC_BUDGET_S = 120.0  # (seconds) at most this for a dynamic reference, whatever the case timeout
+_REF_LOCKS: dict[str, threading.Lock] = {}
+_REF_LOCKS_GUARD = threading.Lock()
+
+
+def cache_dir() -> Path:
+    """Where computed references are kept: $TRHBENCH_CACHE, else ~/.cache/trhbench."""
+    root = os.environ.get("TRHBENCH_CACHE") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "trhbench"
+    return Path(root) / "references"
+
+
+def reference_for(scenario: spec.Scenario, timeout_s: float = 600.0, live: Live | None = None) -> dict:
+    """The scenario's references (static and dynamic parts) as a dict, never raising.
+
+    Read from the disk cache (keyed by reference version and spec hash), else each part computed in
+    an isolated process with `timeout_s`: a reference that fails, hangs or overflows becomes a
+    `problem` on that scenario, never a lost run.
+    """
+    with _REF_LOCKS_GUARD:
+        lock = _REF_LOCKS.setdefault(scenario.spec_hash, threading.Lock())
+    with lock:
+        path = cache_dir() / f"v{reference.VERSION}-{scenario.spec_hash}.json"
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            pass
+        static = _reference_part(scenario, "static", timeout_s, live)
+        static["dynamic"] = _reference_part(scenario, "dynamic", min(timeout_s, DYNAMIC_BUDGET_S), live)
+        static["version"] = reference.VERSION
+        if not _transient(static):
+            _store(path, static)
+        return static
+
+
+def _transient(ref: dict) -> bool:
+    """Only references that were computed (or that the model itself refused) are cached: a timeout,
+    a crash or a bug may not recur on another machine or version."""
+    return any(part.get("transient") for part in (ref, ref["dynamic"]))
+
+
+def _store(path: Path, ref: dict) -> None:
+    from trhbench.results import atomic_write
+
+    try:
+        atomic_write(path, json.dumps(ref))
+    except OSError:  # a read-only home only costs a recomputation next time
+        pass
+
+
+def _reference_part(scenario: spec.Scenario, part: str, timeout_s: float, live: Live | None) -> dict:
+    job = {"reference": part, "scenario": str(spec.resolve(scenario.source))}
+    raw = _spawn_job(job, timeout_s, live or Live())
+    if raw["status"] == "ok":
+        return raw["reference"]
+    what = f"{part} reference {raw['status']}: {raw.get('message', '')}".strip()
+    return {"problem": what, "transient": True}
 
 
 def resolved_settings(case: Case, scenario: spec.Scenario | None = None) -> dict:
@@ -181,15 +240,21 @@ def record_key(record: dict) -> str:
 
 
 def _spawn(case: Case, live: Live) -> dict:
+    job = {"scenario": str(spec.resolve(case.scenario)), "backend": case.backend, "settings": case.settings,
+           "quick": case.quick}
+    return _spawn_job(job, case.timeout_s, live)
+
+
+def _spawn_job(job: dict, timeout_s: float, live: Live) -> dict:
+    """Run one worker job (a case, or a reference part) in its own process with a timeout."""
     with tempfile.TemporaryDirectory(prefix="trhbench-") as tmp:
         inp, out, err = Path(tmp, "case.json"), Path(tmp, "out.json"), Path(tmp, "stderr.txt")
-        inp.write_text(json.dumps({"scenario": str(spec.resolve(case.scenario)), "backend": case.backend,
-                                   "settings": case.settings, "quick": case.quick}))
+        inp.write_text(json.dumps(job))
         started = time.perf_counter()
         launch = _fork if _can_fork() else _exec
-        code = launch(case, live, (str(inp), str(out), str(err)))
+        code = launch(timeout_s, live, (str(inp), str(out), str(err)))
         if code is None:
-            return {"status": "timeout", "message": f"exceeded the {case.timeout_s:g} s case timeout"}
+            return {"status": "timeout", "message": f"exceeded the {timeout_s:g} s case timeout"}
         elapsed = time.perf_counter() - started
         tail = err.read_text(errors="replace")[-2000:] if err.exists() else ""
         if code != 0 or not out.exists():
@@ -214,14 +279,14 @@ def _fork_context():
     return ctx
 
 
-def _fork(case: Case, live: Live, paths: tuple[str, str, str]) -> int | None:
+def _fork(timeout_s: float, live: Live, paths: tuple[str, str, str]) -> int | None:
     """Run the worker in a process forked from the preloaded server; exit code, or None on timeout."""
     proc = _fork_context().Process(target=_forked_worker, args=paths, daemon=False)
     proc.start()
     if not live.add(proc.pid):
         _kill_group(proc.pid)
     try:
-        proc.join(case.timeout_s)
+        proc.join(timeout_s)
         if proc.exitcode is None:
             _kill_group(proc.pid)
             proc.join()
@@ -240,14 +305,14 @@ def _forked_worker(inp: str, out: str, err: str) -> None:
     from trhbench import worker
 
     with open(inp, encoding="utf-8") as fh:
-        text = json.dumps(worker.run(json.load(fh)))  # one C-encoder call: 2-3x faster than json.dump
+        text = json.dumps(worker.dispatch(json.load(fh)))  # one C-encoder call: 2-3x faster than json.dump
     with open(out, "w", encoding="utf-8") as fh:
         fh.write(text)
     sys.stdout.flush(), sys.stderr.flush()
     os._exit(0)  # skip the parent's atexit hooks that the fork inherited
 
 
-def _exec(case: Case, live: Live, paths: tuple[str, str, str]) -> int | None:
+def _exec(timeout_s: float, live: Live, paths: tuple[str, str, str]) -> int | None:
     """Run the worker in a fresh interpreter; exit code, or None on timeout."""
     inp, out, err = paths
     with open(err, "wb") as errfile:
@@ -256,7 +321,7 @@ def _exec(case: Case, live: Live, paths: tuple[str, str, str]) -> int | None:
     if not live.add(proc.pid):
         _kill_group(proc.pid)
     try:
-        return proc.wait(timeout=case.timeout_s)
+        return proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         _kill_group(proc.pid)
         proc.wait()
@@ -287,7 +352,7 @@ def _lost_record(case: Case, message: str) -> dict:
             "series": {}, "shape": None, "frames": None}
 
 
-def _record(scenario: spec.Scenario, case: Case, raw: dict) -> dict:
+def _record(scenario: spec.Scenario, case: Case, raw: dict, ref: dict | None = None) -> dict:
     record = {
         "scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source,
         "backend": case.backend, "backend_version": raw.get("backend_version"),
@@ -299,18 +364,19 @@ def _record(scenario: spec.Scenario, case: Case, raw: dict) -> dict:
         if key in raw:
             record[key] = raw[key]
     if raw["status"] == "ok":
-        _fill_results(record, scenario, raw)
+        _fill_results(record, scenario, raw, reference.Reference(ref))
     return record
 
 
-def _fill_results(record: dict, scenario: spec.Scenario, raw: dict) -> None:
+def _fill_results(record: dict, scenario: spec.Scenario, raw: dict, ref: reference.Reference) -> None:
     frames = raw["frames"]
     timing = {k: raw[k] for k in ("wall_s", "setup_s", "sim_time_s", "steps")}
-    record["metrics"] = metrics.compute(scenario, frames[-1], timing)
+    record["metrics"] = metrics.compute(scenario, frames, timing, ref)
     record["metrics"].update(raw.get("extra_metrics", {}))
-    ref = metrics.reference(scenario)
     if ref.problem:
-        record["notes"].append(f"no reference: {ref.problem}")
+        record["notes"].append(f"no static reference: {ref.problem}")
+    if ref.dynamic_problem:
+        record["notes"].append(f"transient unscored: {ref.dynamic_problem}")
     from trhbench.model import Actuation
 
     act = Actuation(scenario)
@@ -319,7 +385,7 @@ def _fill_results(record: dict, scenario: spec.Scenario, raw: dict) -> None:
                         "pressure_pa": [act.supply_pressure(f["t_s"]) for f in frames],
                         "contact_force_n": forces}
     last = frames[-1]
-    s, kappa = metrics.core.final_curvature(last)
+    s, kappa = final_curvature(last)
     record["shape"] = {"s_m": last["s_m"], "x_m": last["x_m"], "z_m": last["z_m"],
                        "curvature_s_m": s.tolist(), "curvature_1pm": kappa.tolist()}
     record["frames"] = _downsample(frames)

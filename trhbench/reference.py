@@ -1,0 +1,132 @@
+"""References: what every engine is scored against, each with its own error estimate.
+
+A scenario has two references, each offering the final state and the state at any output time:
+- `static`: the planar elastica at the load of time t, followed along the load path
+  (`model.equilibrium`); scores the state the finger comes to rest in;
+- `dynamic`: the converged planar Kirchhoff rod in time (`trhbench.dynamic`), with inertia,
+  damping, drag and added mass; scores the motion.
+
+Both are plain dicts once computed (`compute(scenario)`), so that they are computed once per
+scenario in an isolated process with a timeout (`trhbench.runner.reference_for`), cached on disk by
+spec hash, stored in results.json and read back without recomputation.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from trhbench import model
+from trhbench.spec import Scenario
+from trhbench.torque import ModelRangeError
+
+VERSION = 2  # bump when a reference's numerics change: cached references of older versions are recomputed
+STATIC_MODEL = "planar elastica (solve_bvp), load-path continuation"
+DISCRETE_MODEL = "discrete elastica with unilateral contact (trhbench.contact), load-path continuation"
+COARSE_PATH = 20  # load steps of the coarser continuation that bounds the static reference's path error
+
+
+def static(scenario: Scenario) -> dict:
+    """The static reference as a dict: final state, contact, and the error estimate [deg, N]."""
+    t_end = scenario.simulation.duration
+    try:
+        fine = model.equilibrium(scenario, t_end)
+        coarse = model.equilibrium(scenario, t_end, n_path=COARSE_PATH)
+    except ModelRangeError as exc:
+        return {"problem": str(exc)}
+    force = float(np.linalg.norm(fine.contact_force))
+    error = {"tip_angle_deg": abs(math.degrees(fine.tip_angle - coarse.tip_angle)),
+             "contact_force_n": abs(force - float(np.linalg.norm(coarse.contact_force))),
+             "how": f"difference from a {COARSE_PATH}-step load path (the reference uses 40); solve_bvp tol 1e-8"}
+    discrete = fine.contact.startswith("frictionless contact (discrete")
+    if discrete:  # the two error sources add: load path, and segments
+        extra = _discretisation_error(scenario, t_end)
+        error = {k: error[k] + extra[k] if k != "how" else extra[k] for k in error}
+    return {"tip_angle_deg": math.degrees(fine.tip_angle), "contact_force_n": force, "contact": fine.contact,
+            "model": DISCRETE_MODEL if discrete else STATIC_MODEL, "error": error,
+            "shape": {"s_m": fine.s.tolist(), "x_m": fine.x.tolist(), "z_m": fine.z.tolist(),
+                      "curvature_1pm": fine.curvature.tolist()}}
+
+
+def _discretisation_error(scenario: Scenario, t_end: float) -> dict:
+    """The contact solver's N vs 2N Richardson estimate, added to the load-path difference."""
+    from trhbench import contact
+
+    est = contact.discretisation_error(scenario, t_end)
+    return {"tip_angle_deg": abs(math.degrees(est["tip_angle"]["error_N"])),
+            "contact_force_n": abs(est["force"]["error_N"]),
+            "how": "Richardson estimate from N and 2N segments (second order), and the load-path difference"}
+
+
+def dynamic(scenario: Scenario) -> dict:
+    """The dynamic reference as a dict: tip-angle history at the output times, its error [deg]."""
+    from trhbench.dynamic import dynamic_reference
+    from trhbench.simulate import output_times
+
+    times = np.concatenate([[0.0], output_times(scenario)])
+    try:
+        sol = dynamic_reference(scenario, times)
+    except ModelRangeError as exc:
+        return {"problem": str(exc)}
+    return {"t_s": times.tolist(), "tip_angle_deg": np.degrees(sol.tip_angle_rad).tolist(),
+            "error_deg": float(sol.error_deg), "info": _plain(sol.info)}
+
+
+def compute(scenario: Scenario) -> dict:
+    """Both references of a scenario: the static fields at the top level, the dynamic under "dynamic"."""
+    out = static(scenario)
+    out["dynamic"] = dynamic(scenario)
+    out["version"] = VERSION
+    return out
+
+
+def _plain(info: dict) -> dict:
+    """JSON-safe copy of a solver info dict (numbers, strings, lists)."""
+    out = {}
+    for k, v in info.items():
+        if isinstance(v, (np.floating, np.integer)):
+            v = v.item()
+        out[k] = v if isinstance(v, (int, float, str, bool, list, type(None))) else str(v)
+    return out
+
+
+class Reference:
+    """Read access to a computed reference dict (as stored in results.json)."""
+
+    def __init__(self, data: dict | None):
+        self.data = data or {"problem": "no reference computed"}
+        self.problem = self.data.get("problem", "")
+        dyn = self.data.get("dynamic") or {"problem": "no dynamic reference computed"}
+        self.dynamic_problem = dyn.get("problem", "")
+        self._dyn = None if self.dynamic_problem else dyn
+
+    @property
+    def tip_angle_deg(self) -> float | None:
+        """Final tip angle of the static reference [deg]."""
+        return self.data.get("tip_angle_deg")
+
+    @property
+    def contact_force_n(self) -> float | None:
+        """Final net contact force of the static reference [N]."""
+        return self.data.get("contact_force_n")
+
+    @property
+    def shape(self) -> dict | None:
+        """Final centreline {s_m, x_m, z_m, curvature_1pm} of the static reference, as arrays."""
+        sh = self.data.get("shape")
+        return None if sh is None else {k: np.asarray(v, float) for k, v in sh.items()}
+
+    @property
+    def has_dynamic(self) -> bool:
+        return self._dyn is not None
+
+    def tip_angle_at(self, t_s) -> np.ndarray:
+        """Dynamic reference tip angle [deg] at times t_s [s] (linear between output times)."""
+        if self._dyn is None:
+            raise LookupError(f"no dynamic reference: {self.dynamic_problem}")
+        return np.interp(np.asarray(t_s, float), self._dyn["t_s"], self._dyn["tip_angle_deg"])
+
+    @property
+    def dynamic_error_deg(self) -> float | None:
+        """The dynamic reference's own error estimate [deg]."""
+        return None if self._dyn is None else self._dyn.get("error_deg")

@@ -1,0 +1,200 @@
+"""The one way to run a case in-process: `simulate(scenario, backend) -> Trace`.
+
+The worker (each case's child process), the tests and every benchmark script go through here, so
+the time grid, the clock and the closing of engines are the same everywhere. One clock:
+`time.perf_counter` (wall time); `setup_s` is the time of `build()` (model creation, engine import,
+JIT), `wall_s` the time inside the `advance()` calls only, observations excluded.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from trhbench import spec
+
+
+@dataclass
+class Trace:
+    """What one simulated case produced.
+
+    frames : list of dict, one per output time — t_s [s], s_m, x_m, z_m [m], tip_angle_rad [rad] or
+        None, contact_force_n (3,) [N] or None, and curvature_s_m [m] / curvature_1pm [1/m] where the
+        engine reports its own curvature
+    setup_s, wall_s : build time and stepping time [s] (perf_counter)
+    steps : engine steps taken; notes : modelling choices the result must carry
+    """
+
+    backend: str
+    settings: dict
+    backend_version: str | None = None
+    frames: list = field(default_factory=list)
+    setup_s: float = 0.0
+    wall_s: float = 0.0
+    steps: int = 0
+    notes: list = field(default_factory=list)
+    extra_metrics: dict = field(default_factory=dict)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Output times [s], shape (n,)."""
+        return np.array([f["t_s"] for f in self.frames])
+
+    @property
+    def final(self) -> dict:
+        """The last frame."""
+        return self.frames[-1]
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time covered [s]."""
+        return float(self.frames[-1]["t_s"]) if self.frames else 0.0
+
+    def timing(self) -> dict:
+        """{wall_s, setup_s, sim_time_s, steps}, the runtime inputs of the metrics."""
+        return {"wall_s": self.wall_s, "setup_s": self.setup_s, "sim_time_s": self.sim_time_s, "steps": self.steps}
+
+    def to_dict(self) -> dict:
+        return {"backend": self.backend, "settings": self.settings, "backend_version": self.backend_version,
+                "frames": self.frames, **self.timing(), "notes": list(self.notes),
+                "extra_metrics": self.extra_metrics}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Trace":
+        keys = ("backend", "settings", "backend_version", "frames", "setup_s", "wall_s", "steps", "notes",
+                "extra_metrics")
+        return cls(**{k: data[k] for k in keys if k in data})
+
+
+def output_times(scenario: spec.Scenario, until: float | None = None) -> np.ndarray:
+    """The scenario's output times after t = 0 [s]: multiples of output_interval up to `until`
+    (default: the duration)."""
+    dt, end = scenario.simulation.output_interval, scenario.simulation.duration if until is None else until
+    return np.arange(1, int(round(end / dt)) + 1) * dt
+
+
+def engine_settings(scenario: spec.Scenario, name: str, overrides: dict | None = None, quick: bool = False,
+                    cls=None) -> dict:
+    """Parsed settings: defaults < scenario's [backends.NAME] < quick settings < `overrides`.
+
+    Raises ValueError naming each bad setting.
+    """
+    from trhbench.backends import registry
+    from trhbench.fields import Problems, parse_table
+
+    cls = cls or registry.load_class(name)
+    raw = dict(scenario.backends.get(name, {}))
+    if quick:
+        raw.update(cls.quick_settings)
+    raw.update(overrides or {})
+    problems = Problems(f"settings of {name}")
+    settings = parse_table(raw, cls.settings_schema, f"backends.{name}", problems)
+    if problems.lines:
+        raise ValueError("; ".join(problems.lines))
+    return settings
+
+
+class Session:
+    """A built backend being driven: `step_to(t)` advances and records a frame.
+
+    `with Session(...) as run:` builds and, on exit, closes the engine. For benchmarks that need the
+    live backend between steps (`run.backend`); `simulate` covers everything else.
+    """
+
+    def __init__(self, scenario, backend: str, settings: dict | None = None, *, quick: bool = False,
+                 backend_class=None, record: str = "all"):
+        from trhbench.backends import registry
+
+        if record not in ("all", "final"):
+            raise ValueError(f"record {record!r}: expected 'all' or 'final'")
+        self.scenario = scenario if isinstance(scenario, spec.Scenario) else spec.load(scenario)
+        cls = backend_class or registry.load_class(backend)
+        parsed = engine_settings(self.scenario, backend, settings, quick, cls)
+        self.trace = Trace(backend, parsed)
+        self.record, self.t = record, 0.0
+        self.cls, self.backend = cls, cls(self.scenario, parsed)
+
+    def build(self) -> "Session":
+        """Build the engine's model (timed as setup) and record the t = 0 frame."""
+        t0 = time.perf_counter()
+        self.backend.build()
+        self.trace.setup_s = time.perf_counter() - t0
+        self.trace.backend_version = self.cls.version()  # after build: the engine's import counts as setup
+        self.trace.frames.append(frame(0.0, self.backend.observe()))
+        return self
+
+    def step_to(self, t_s: float, observe: bool = True) -> dict | None:
+        """Advance to t_s [s]; returns the recorded frame (None with observe=False)."""
+        t0 = time.perf_counter()
+        self.backend.advance(float(t_s))
+        self.trace.wall_s += time.perf_counter() - t0
+        self.t, self.trace.steps = float(t_s), self.backend.steps
+        if not observe:
+            return None
+        f = frame(self.t, self.backend.observe())
+        if self.record == "final" and len(self.trace.frames) > 1:
+            self.trace.frames[-1] = f
+        else:
+            self.trace.frames.append(f)
+        return f
+
+    def close(self) -> Trace:
+        """Close the engine; returns the trace with the backend's notes and extra metrics."""
+        self.trace.notes = list(self.backend.notes)
+        if hasattr(self.backend, "extra_metrics"):
+            self.trace.extra_metrics = dict(self.backend.extra_metrics())
+        try:
+            self.backend.close()
+        except Exception:  # an engine that cannot close cleanly must not lose the trace
+            pass
+        return self.trace
+
+    def __enter__(self) -> "Session":
+        try:
+            return self.build()
+        except BaseException:
+            self.close()  # a model that failed to build may still hold engine resources
+            raise
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def simulate(scenario, backend: str, settings: dict | None = None, *, quick: bool = False,
+             times=None, until: float | None = None, record: str = "all", backend_class=None) -> Trace:
+    """Run one case in this process and return its Trace.
+
+    scenario : a Scenario or a scenario file (name or path)
+    backend : registry name; `backend_class` runs another class under that name (tests, plugins)
+    settings : engine setting overrides (raw values, validated); quick : the backend's coarse settings
+    times : output times [s] (default `output_times(scenario, until)`); record : "all" frames, or
+        "final" (t = 0 and the last, for long convergence runs)
+    Raises `Unsupported` for physics the backend cannot model, ValueError for bad settings,
+    FloatingPointError for a non-finite state; the engine is closed in every case.
+    """
+    with Session(scenario, backend, settings, quick=quick, backend_class=backend_class, record=record) as run:
+        grid = output_times(run.scenario, until) if times is None else np.asarray(times, float)
+        for t in grid:
+            run.step_to(float(t))
+    return run.trace
+
+
+def frame(t: float, obs) -> dict:
+    """One observation as a plain record (lists of floats); raises FloatingPointError if not finite."""
+    values = [np.asarray(a, float) for a in (obs.s_m, obs.x_m, obs.z_m)]
+    force = None if obs.contact_force_n is None else np.asarray(obs.contact_force_n, float)
+    finite = all(np.all(np.isfinite(v)) for v in values) and (force is None or np.all(np.isfinite(force)))
+    if not finite or (obs.tip_angle_rad is not None and not np.isfinite(obs.tip_angle_rad)):
+        raise FloatingPointError(f"non-finite state at t = {t:g} s")
+    out = {"t_s": t, "s_m": values[0].tolist(), "x_m": values[1].tolist(), "z_m": values[2].tolist(),
+           "tip_angle_rad": None if obs.tip_angle_rad is None else float(obs.tip_angle_rad),
+           "contact_force_n": None if force is None else force.tolist()}
+    if obs.curvature_1pm is not None:
+        kappa = np.asarray(obs.curvature_1pm, float)
+        if not np.all(np.isfinite(kappa)):
+            raise FloatingPointError(f"non-finite curvature at t = {t:g} s")
+        out["curvature_s_m"] = np.asarray(obs.curvature_s_m, float).tolist()
+        out["curvature_1pm"] = kappa.tolist()
+    return out
+
