@@ -5,10 +5,12 @@ computed in `trhbench.metrics` the same way for all backends.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from trhbench import physics
 from trhbench.spec import Scenario
 
 
@@ -41,15 +43,35 @@ class Observation:
 
 
 class Backend:
-    """Base class: subclasses set `requires`, `settings_schema`, `quick_settings` and override the hooks.
+    """Base class: subclasses set `requires`, `settings_schema`, `quick_settings`, their capabilities
+    (`models_*`, `reports_contact_force`, `quasi_static`) and override the hooks.
 
     `settings` arrive parsed (SI floats) with defaults filled in. `steps` counts engine steps;
     `notes` collects modelling choices and estimates that the result must carry.
+
+    Capabilities: True (modelled), False (not modelled: a scenario that needs it is `unsupported`,
+    see `unsupported_reason`), None (not declared: the backend decides in build()). `why_not` maps a
+    capability name to the engine's reason, appended to the uniform message.
     """
 
     requires: tuple[str, ...] = ()
     settings_schema: dict = {}
     quick_settings: dict = {}
+
+    quasi_static: bool | None = None  # equilibria only: drag and added mass vanish and are not needed
+    models_drag: bool | None = None  # quadratic normal drag in a dense medium
+    models_added_mass: bool | None = None  # added mass of normal motion in a dense medium
+    models_buoyancy: bool | None = None  # weight minus the displaced fluid's
+    models_obstacles: bool | None = None  # contact with box obstacles
+    models_friction: bool | None = None  # Coulomb friction on the obstacles
+    models_out_of_plane_gravity: bool | None = None  # gravity with a y component (3-D bending)
+    reports_contact_force: bool | None = None  # net force on the obstacles (else None: no force metrics)
+    why_not: dict = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "build" in cls.__dict__:  # every build() refuses missing capabilities first, however it is called
+            cls.build = _checked_build(cls.__dict__["build"])
 
     def __init__(self, scenario: Scenario, settings: dict):
         self.scenario = scenario
@@ -84,3 +106,63 @@ def missing_requirements(cls) -> list[str]:
     own = getattr(cls, "missing", None)
     found = [pkg for pkg in cls.requires if importlib.util.find_spec(pkg) is None]
     return found + (list(own()) if callable(own) else [])
+
+
+CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
+    "models_drag": "fluid drag",
+    "models_added_mass": "added mass",
+    "models_buoyancy": "buoyancy",
+    "models_obstacles": "obstacles",
+    "models_friction": "friction on the obstacles",
+    "models_out_of_plane_gravity": "gravity out of the x–z plane",
+}
+
+
+def needed_capabilities(cls, scenario: Scenario) -> list[str]:
+    """The capability attributes (CAPABILITIES keys) that `scenario` needs of backend class `cls`."""
+    env, boxes = scenario.environment, physics.in_plane_boxes(scenario)
+    needs = {"models_buoyancy": env.fluid_density > 0, "models_obstacles": bool(scenario.obstacles),
+             "models_friction": any(b.friction > 0 for b in boxes),
+             "models_out_of_plane_gravity": physics.has_out_of_plane_gravity(scenario)}
+    dense = scenario.fluid_loads_matter and cls.quasi_static is not True  # they vanish at equilibrium
+    needs["models_drag"] = needs["models_added_mass"] = dense
+    return [name for name in CAPABILITIES if needs[name]]
+
+
+def unsupported_reason(cls, scenario: Scenario) -> str | None:
+    """Why backend class `cls` cannot run `scenario` (a capability it declares False), else None."""
+    lacking = [name for name in needed_capabilities(cls, scenario) if getattr(cls, name, None) is False]
+    if not lacking:
+        return None
+    names = [CAPABILITIES[name] for name in lacking]
+    what = " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+    why = [cls.why_not[name] for name in lacking if name in cls.why_not]
+    return f"the scenario needs {what}, which this backend does not model" + "".join(f" ({w})" for w in dict.fromkeys(why))
+
+
+def check_supported(cls, scenario: Scenario) -> None:
+    """Raise Unsupported when backend class `cls` lacks a capability `scenario` needs."""
+    reason = unsupported_reason(cls, scenario)
+    if reason:
+        raise Unsupported(reason)
+
+
+def _checked_build(build):
+    """`build` preceded by the capability check of the instance's class."""
+    @functools.wraps(build)
+    def checked(self, *args, **kwargs):
+        check_supported(type(self), self.scenario)
+        return build(self, *args, **kwargs)
+
+    return checked
+
+
+def capability_table(classes: dict) -> str:
+    """Markdown table of the declared capabilities of {name: backend class} (yes / no / -)."""
+    cols = ["quasi_static", *CAPABILITIES, "reports_contact_force"]
+    mark = {True: "yes", False: "no", None: "-"}
+    lines = ["| backend | " + " | ".join(c.replace("models_", "").replace("_", " ") for c in cols) + " |",
+             "|---" * (len(cols) + 1) + "|"]
+    lines += [f"| {name} | " + " | ".join(mark[getattr(cls, c, None)] for c in cols) + " |"
+              for name, cls in classes.items()]
+    return "\n".join(lines)

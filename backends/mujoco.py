@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from trhbench import model, units
+from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.fields import Choice, Integer, Quantity
 
@@ -65,6 +65,9 @@ class _Mujoco(Backend):
 
     requires = ("mujoco",)
     out_of_plane = ""  # note for gravity with a y component
+    quasi_static = False
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_friction = reports_contact_force = True
 
     @classmethod
     def version(cls) -> str:
@@ -76,11 +79,11 @@ class _Mujoco(Backend):
         import mujoco
 
         self.mj = mujoco
-        if abs(self.scenario.environment.gravity[1]) > 1e-12:
+        if physics.has_out_of_plane_gravity(self.scenario):
             self.notes.append(self.out_of_plane)
         self.act, self.theta = model.Actuation(self.scenario), 0.0
         self.fluid = self.scenario.fluid_loads_matter
-        self.m_a = model.added_mass_per_length(self.scenario) if self.fluid else 0.0
+        self.m_a = physics.added_mass_per_length(self.scenario) if self.fluid else 0.0
         if not self.fluid:
             self.notes.append("air: drag and added mass left out (< 1 % of the finger's inertia); buoyancy kept")
         self.model = self.compile(self.xml())
@@ -158,6 +161,7 @@ class MujocoRod(_Mujoco):
                                  "first mode's damping ratio the spec's (1: MuJoCo's raw mapping)", units.NONE, gt=0),
     }
     quick_settings = {"n_elements": 8, "dt": 4e-3}
+    models_out_of_plane_gravity = True
     out_of_plane = ("gravity has a y component: the 3-D rod may leave the x–z plane; the actuator couple, "
                     "drag and added mass act in the x–z plane only")
 
@@ -212,7 +216,7 @@ class MujocoRod(_Mujoco):
         m.body_mass[self.bodies] = (f.mass_per_length + self.m_a) * self.cell
         self.mj.mj_setConst(m, self.data)
         g = np.asarray(self.scenario.environment.gravity)
-        weight = model.net_weight_per_length(self.scenario)
+        weight = physics.net_weight_per_length(self.scenario)
         # MuJoCo weighs the body mass (finger + added mass); correct to weight minus buoyancy
         self.weight_fix = np.outer(self.cell, weight) - np.outer(m.body_mass[self.bodies], g)
         self.views(n)
@@ -233,7 +237,7 @@ class MujocoRod(_Mujoco):
         self.qvel = d.qvel[dof0:dof0 + 3 * n].reshape(n, 3)
         self.qacc = d.qacc[dof0:dof0 + 3 * n].reshape(n, 3)
         self.chord, self.fluid_out, self.flip = np.zeros((n, 2)), np.zeros((n, 3)), np.array([1.0, -1.0])
-        self.drag_coef = model.drag_per_length(self.scenario, 1.0) * self.cell  # F = coef |vn| vn [N], coef < 0
+        self.drag_coef = -physics.drag_factor(self.scenario) * self.cell  # F = coef |vn| vn [N], coef < 0
         self.added = self.m_a * self.cell
 
     def stiffen_clamp_cell(self) -> None:
@@ -314,15 +318,15 @@ class MujocoChain(_Mujoco):
                              ("implicitfast", "implicit")),
     }
     quick_settings = {"n_links": 6}
-    out_of_plane = "gravity has a y component: the planar chain (hinges about y) ignores it"
+    models_out_of_plane_gravity = False
+    why_not = {"models_out_of_plane_gravity": "the chain's hinges turn about y only"}
 
     def xml(self) -> str:
         sc, s, f = self.scenario, self.settings, self.scenario.finger
         self._check_dt()
         n = self.n = s["n_links"]
-        self.l = f.length / n
-        self.lengths = np.full(n, self.l)
-        self.lengths[-1] = self.l / 2
+        chain = physics.staggered_chain(f.length, n)
+        self.l, self.lengths = chain.link, chain.lengths
         g = " ".join(f"{x:.9g}" for x in sc.environment.gravity)
         body, close = "", ""
         for i, ln in enumerate(self.lengths):
@@ -338,10 +342,12 @@ class MujocoChain(_Mujoco):
         """Body i at its joint, `offset` [m] along the parent link; its capsule, fluid box and inertia."""
         f, sc = self.scenario.finger, self.scenario
         mass = (f.mass_per_length + self.m_a) * ln
-        # rotation about y: the strip's own inertia plus the added mass' m_a ln^3 / 12
-        iyy = f.mass_per_length * ln * (ln**2 + f.thickness**2) / 12 + self.m_a * ln**3 / 12
+        # the added mass as a line mass m_a ln along the link (a consistent inertia, A + B >= C for any
+        # m_a): m_a ln^3 / 12 about y, the strip's normal flow, and about z, which the planar chain never turns
+        rot_added = self.m_a * ln**3 / 12
+        iyy = f.mass_per_length * ln * (ln**2 + f.thickness**2) / 12 + rot_added
         ixx = f.mass_per_length * ln * (f.width**2 + f.thickness**2) / 12
-        izz = f.mass_per_length * ln * (ln**2 + f.width**2) / 12
+        izz = f.mass_per_length * ln * (ln**2 + f.width**2) / 12 + rot_added
         buoy = (self.m_a + sc.environment.fluid_density * f.area) / (f.mass_per_length + self.m_a)
         fluid = ""
         if self.fluid:

@@ -28,8 +28,8 @@ import tempfile
 
 import numpy as np
 
-from trhbench import model, units
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench import model, physics, units
+from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Integer, Quantity
 
 MAX_JOINT_VELOCITY = 1e4  # (rad/s) Bullet clamps joint rates at 100 rad/s by default
@@ -117,6 +117,10 @@ class PybulletChain(Backend):
     """Rigid capsule links with revolute spring joints under torque control (SoMo-style)."""
 
     requires = ("pybullet",)
+    quasi_static, models_out_of_plane_gravity = False, False
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_friction = reports_contact_force = True
+    why_not = {"models_out_of_plane_gravity": "the chain is planar (x–z): it would need out-of-plane joints"}
     settings_schema = {
         "links": Integer(20, "number of elastic joints n (links of length L / n); 20 keeps the shipped "
                          "scenarios within 0.2 % in tip angle (docs/backends/pybullet.md)", ge=2),
@@ -134,9 +138,8 @@ class PybulletChain(Backend):
     def build(self) -> None:
         sc, f = self.scenario, self.scenario.finger
         n, dt = self.settings["links"], self.settings["dt"]
-        self.l = f.length / n
-        self.lengths = np.full(n, self.l)
-        self.lengths[-1] = self.l / 2
+        self.chain = physics.staggered_chain(f.length, n)
+        self.l, self.lengths = self.chain.link, self.chain.lengths
         self.kin = ChainKinematics(self.lengths, self.l / 2)
         self._set_loads(sc)
         self.p, self.cid = _connect()
@@ -165,18 +168,17 @@ class PybulletChain(Backend):
         self.k_joint, self.c_joint = self.EI / self.l, self.c / self.l
         self.mass = f.mass_per_length * self.lengths
         self.link_inertia = self.mass * (self.lengths**2 + f.thickness**2) / 12  # strip about y at its centre
-        w = model.net_weight_per_length(sc)
-        if abs(w[1]) > 1e-12 * max(1.0, np.linalg.norm(w)):
-            raise Unsupported("the chain is planar (x–z); gravity with a y component would need out-of-plane joints")
+        w = physics.net_weight_per_length(sc)
         self.weight = (w[0] + 1j * w[2]) * self.lengths
         self.weight_lever = self.lengths * self.kin.beyond(self.weight)
         self.fluid = sc.fluid_loads_matter
-        ma = model.added_mass_per_length(sc) if self.fluid else 0.0
-        self.added_mass = ma * self.lengths
-        self.drag_factor = 0.5 * env.drag_coefficient * env.fluid_density * f.width * self.lengths
+        self.added_mass, rot_added = physics.link_added_inertia(sc, self.lengths)
+        if not self.fluid:  # a light medium: left out (noted below)
+            self.added_mass, rot_added = 0 * self.added_mass, 0 * rot_added
+        self.drag_factor = physics.drag_factor(sc) * self.lengths
         rot = self.kin.lower  # link j turns with the sum of joints i <= j
         self.rot_mass = rot.T @ (self.link_inertia[:, None] * rot)
-        self.rot_added = rot.T @ ((ma * self.lengths**3 / 12)[:, None] * rot)  # normal added mass along the link
+        self.rot_added = rot.T @ (rot_added[:, None] * rot)  # normal added mass along the link
         self.actuation = model.Actuation(sc)
         if not self.fluid:
             self.notes.append(f"medium {env.medium}: drag and added mass left out (below 1 % of the finger's "
@@ -321,7 +323,7 @@ class PybulletChain(Backend):
     def observe(self) -> Observation:
         o, _, e = self.kin.frames(self.q)
         points = np.concatenate([[0.0], o, [o[-1] + self.lengths[-1] * e[-1]]])
-        s = np.concatenate([[0.0], self.l / 2 + self.l * np.arange(self.q.size), [self.scenario.finger.length]])
+        s = np.concatenate([[0.0], self.chain.joints, [self.scenario.finger.length]])
         force = self.force_on_boxes.copy() if self.boxes else None
         # each joint's spring stands for one link length of finger: its curvature is q / l
         return Observation(s, points.real, points.imag, float(self.q.sum()), force,
@@ -398,6 +400,10 @@ class PybulletFem(Backend):
     """
 
     requires = ("pybullet",)
+    quasi_static, models_drag, models_added_mass, models_buoyancy = False, False, False, True
+    models_obstacles = models_friction = models_out_of_plane_gravity = reports_contact_force = True
+    why_not = {name: "applyExternalForce has no effect on soft-body nodes in the deformable world; buoyancy "
+               "alone would be reduced gravity" for name in ("models_drag", "models_added_mass")}
     settings_schema = {
         "elements_length": Integer(20, "hexahedra along the length (6 tets each)", ge=1),
         "elements_width": Integer(1, "hexahedra across the width", ge=1),
@@ -415,10 +421,6 @@ class PybulletFem(Backend):
 
     def build(self) -> None:
         sc = self.scenario
-        if sc.fluid_loads_matter:
-            raise Unsupported(f"pybullet_fem: drag and added mass of the {sc.environment.medium} cannot be applied "
-                              "to soft-body nodes (applyExternalForce has no effect on them in the deformable "
-                              "world); buoyancy alone would be reduced gravity")
         f = sc.finger
         shape = (self.settings["elements_length"], self.settings["elements_width"], self.settings["elements_thickness"])
         self.points, tets = strip_tet_mesh(f.length, f.width, f.thickness, *shape)
@@ -432,7 +434,7 @@ class PybulletFem(Backend):
         p.resetSimulation(p.RESET_USE_DEFORMABLE_WORLD, physicsClientId=cid)
         p.setTimeStep(self.dt, physicsClientId=cid)
         # buoyancy as reduced gravity: the medium's weight share is taken off every node's load
-        self.g = model.net_weight_per_length(sc) / f.mass_per_length
+        self.g = physics.net_weight_per_length(sc) / f.mass_per_length
         p.setGravity(*self.g, physicsClientId=cid)
         self.body = self._load_soft_body(f, tets)
         self.cap = self._make_cap(f)

@@ -87,23 +87,9 @@ class Actuation:
 
 
 # ----------------------------------------------------------------------------- fluid loads
-
-def drag_per_length(scenario: Scenario, v_normal):
-    """Quadratic normal drag (seed eq 13 per unit length) [N/m], opposing v_normal [m/s]."""
-    env, f = scenario.environment, scenario.finger
-    return -0.5 * env.drag_coefficient * env.fluid_density * f.width * np.abs(v_normal) * v_normal
-
-
-def added_mass_per_length(scenario: Scenario) -> float:
-    """Added mass of the strip moving normal to its face [kg/m]: C_a rho pi (b/2)^2 (DNV-RP-H103)."""
-    env, f = scenario.environment, scenario.finger
-    return env.added_mass_coefficient * env.fluid_density * math.pi * (f.width / 2) ** 2
-
-
-def net_weight_per_length(scenario: Scenario) -> np.ndarray:
-    """Weight minus buoyancy (seed eq 17) per unit length, world (x, y, z) [N/m]."""
-    f, env = scenario.finger, scenario.environment
-    return (f.mass_per_length - env.fluid_density * f.area) * np.asarray(env.gravity)
+# defined once in trhbench.physics (shared with every backend); re-exported for existing callers
+from trhbench import physics  # noqa: E402
+from trhbench.physics import added_mass_per_length, drag_per_length, net_weight_per_length  # noqa: E402,F401
 
 
 # ----------------------------------------------------------------------------- statics
@@ -328,21 +314,16 @@ def _checked_contact(scenario: Scenario, el: Elastica, sol, face) -> Shape:
 
 
 def _boxes(scenario: Scenario):
-    """Obstacles that overlap the finger's width, as (x_lo, x_hi, z_lo, z_hi, index)."""
-    half_w = scenario.finger.width / 2
-    for i, ob in enumerate(scenario.obstacles):
-        (px, py, pz), (sx, sy, sz) = ob.position, ob.size
-        if py - sy / 2 < half_w and py + sy / 2 > -half_w:
-            yield px - sx / 2, px + sx / 2, pz - sz / 2, pz + sz / 2, i
+    """Obstacles that overlap the finger's width, as (x_lo, x_hi, z_lo, z_hi, index) (physics.in_plane_boxes)."""
+    for b in physics.in_plane_boxes(scenario):
+        yield b.x_lo, b.x_hi, b.z_lo, b.z_hi, b.index
 
 
 def _box_distance(box, x, z):
-    """Signed distance of points to a rectangle (negative inside) [m]."""
+    """Signed distance of points to a rectangle (x_lo, x_hi, z_lo, z_hi, ...), negative inside [m]."""
     cx, cz = (box[0] + box[1]) / 2, (box[2] + box[3]) / 2
     hx, hz = (box[1] - box[0]) / 2, (box[3] - box[2]) / 2
-    dx, dz = np.abs(x - cx) - hx, np.abs(z - cz) - hz
-    outside = np.hypot(np.maximum(dx, 0), np.maximum(dz, 0))
-    return outside + np.minimum(np.maximum(dx, dz), 0)
+    return physics.box_signed_distance(x - cx, z - cz, hx, hz)[0]
 
 
 def _penetration(scenario: Scenario, shape: Shape, skip_tip=False):
