@@ -20,6 +20,8 @@ def main(argv=None) -> int:
     modules = {}
     for name in _command_names():
         module = importlib.import_module(f"trhbench.commands.{name}")
+        if not hasattr(module, "add_parser"):  # a shared helper module (commands/common.py), not a command
+            continue
         module.add_parser(sub)
         modules[name.rstrip("_")] = module  # import_.py is `bench import` (a Python keyword)
     args = parser.parse_args(argv)

@@ -6,6 +6,7 @@ asked, since they vary between machines and runs.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 # metric: (absolute floor, higher is better)
@@ -24,8 +25,37 @@ class Row:
     regressed: bool
 
 
-def _index(doc: dict) -> dict:
-    return {(r["scenario"], r["backend"]): r for r in doc["records"]}
+def _index(doc: dict) -> dict[tuple, list[dict]]:
+    """Records by case key (scenario id, spec_hash, backend): the physics is part of what a case is."""
+    out: dict = {}
+    for r in doc["records"]:
+        out.setdefault((r["scenario"], r.get("spec_hash"), r["backend"]), []).append(r)
+    return out
+
+
+def _settings_key(record: dict) -> str:
+    return json.dumps(record.get("settings") or {}, sort_keys=True)
+
+
+def _pairs(olds: list[dict], news: list[dict]) -> tuple[list[tuple], list[dict], list[dict]]:
+    """Old/new records of one case key paired by equal settings (a lone leftover pair by position);
+    returns the pairs and the unpaired old and new records."""
+    news, pairs, left = list(news), [], []
+    for old in olds:
+        same = next((n for n in news if _settings_key(n) == _settings_key(old)), None)
+        if same is None:
+            left.append(old)
+        else:
+            news.remove(same)
+            pairs.append((old, same))
+    if len(left) == 1 and len(news) == 1:
+        return pairs + [(left[0], news[0])], [], []
+    return pairs, left, news
+
+
+def _label(key: tuple, record: dict, several: bool) -> str:
+    settings = ", ".join(f"{k}={v}" for k, v in sorted((record.get("settings") or {}).items()))
+    return f"{key[0]} x {key[2]}" + (f" [{settings}]" if several else "")
 
 
 def _compare_value(case, metric, old, new, floor, higher_better, threshold) -> Row:
@@ -41,24 +71,64 @@ def _compare_value(case, metric, old, new, floor, higher_better, threshold) -> R
 
 
 def compare(old_doc: dict, new_doc: dict, threshold: float = 0.05, timings: bool = False) -> list[Row]:
-    """Rows for every case in the old run; status changes and missing cases count as regressions."""
-    rows, new_index = [], _index(new_doc)
+    """Rows for every case of both runs, matched by scenario id, spec_hash and backend.
+
+    Missing cases and status changes from ok count as regressions; cases only in the new run are
+    `added`; a case whose physics changed (same id and backend, another spec_hash) is a `spec_hash`
+    row, not compared (see `physics_changes`).
+    """
+    old_index, new_index = _index(old_doc), _index(new_doc)
     metrics = {**ACCURACY, **(TIMING if timings else {})}
-    for key, old in _index(old_doc).items():
-        case = f"{key[0]} x {key[1]}"
-        new = new_index.get(key)
-        if new is None:
-            rows.append(Row(case, "status", old["status"], "missing", None, True))
-            continue
-        if old["status"] != new["status"]:
-            rows.append(Row(case, "status", old["status"], new["status"], None, old["status"] == "ok"))
-        if old["settings"] != new["settings"]:
-            rows.append(Row(case, "settings", old["settings"], new["settings"], None, False))
-        for metric, (floor, higher) in metrics.items():
-            o, n = old["metrics"].get(metric), new["metrics"].get(metric)
-            if o is not None or n is not None:
-                rows.append(_compare_value(case, metric, o, n, floor, higher, threshold))
+    rows, moved = [], _moved(old_index, new_index)
+    for key, olds in old_index.items():
+        pairs, gone, _ = _pairs(olds, new_index.get(key, []))
+        several = len(olds) > 1
+        for old, new in pairs:
+            rows += _case_rows(_label(key, old, several), old, new, metrics, threshold)
+        for old in gone:
+            if key in moved:
+                rows.append(Row(_label(key, old, several), "spec_hash", key[1], moved[key], None, False))
+            else:
+                rows.append(Row(_label(key, old, several), "status", old["status"], "missing", None, True))
+    targets = {(k[0], h, k[2]) for k, h in moved.items()}  # new keys already shown as a physics change
+    for key, news in new_index.items():
+        _, _, added = _pairs(old_index.get(key, []), news)
+        for new in added if key not in targets else []:
+            rows.append(Row(_label(key, new, len(news) > 1), "status", "—", f"added ({new['status']})", None, False))
     return rows
+
+
+def _moved(old_index: dict, new_index: dict) -> dict[tuple, str]:
+    """Old case keys absent from the new run whose (id, backend) is there with another spec_hash: key -> new hash."""
+    new_hashes: dict = {}
+    for sid, h, backend in new_index:
+        new_hashes.setdefault((sid, backend), []).append(h)
+    out = {}
+    for key in old_index:
+        others = [h for h in new_hashes.get((key[0], key[2]), []) if h != key[1] and (key[0], h, key[2]) not in old_index]
+        if key not in new_index and others:
+            out[key] = others[0]
+    return out
+
+
+def _case_rows(case: str, old: dict, new: dict, metrics: dict, threshold: float) -> list[Row]:
+    """Status, settings and metric rows of one matched case."""
+    rows = []
+    if old["status"] != new["status"]:
+        rows.append(Row(case, "status", old["status"], new["status"], None, old["status"] == "ok"))
+    if (old.get("settings") or {}) != (new.get("settings") or {}):
+        rows.append(Row(case, "settings", old.get("settings"), new.get("settings"), None, False))
+    for metric, (floor, higher) in metrics.items():
+        o, n = (old.get("metrics") or {}).get(metric), (new.get("metrics") or {}).get(metric)
+        if o is not None or n is not None:
+            rows.append(_compare_value(case, metric, o, n, floor, higher, threshold))
+    return rows
+
+
+def physics_changes(rows: list[Row]) -> list[str]:
+    """One warning line per case whose physics (spec_hash) differs between the runs."""
+    return [f"warning: {r.case}: the physics changed (spec_hash {r.old} -> {r.new}); not compared"
+            for r in rows if r.metric == "spec_hash"]
 
 
 def _fmt(value) -> str:

@@ -41,13 +41,18 @@ class Field:
 
 @dataclass(frozen=True)
 class Quantity(Field):
-    """A physical scalar in SI; `gt`/`ge`/`lt`/`le` bound it (SI values)."""
+    """A physical scalar in SI; `gt`/`ge`/`lt`/`le` bound it (SI values).
+
+    `within` = (lo, hi) is the physical range the model is checked for: values outside it (a finger
+    1e120 m long, 1e-120 m thick) would overflow or vanish on the way through EI ~ E b h^3.
+    """
 
     dim: Dim = units.NONE
     gt: float | None = None
     ge: float | None = None
     lt: float | None = None
     le: float | None = None
+    within: tuple | None = None
 
     def parse(self, value):
         try:
@@ -60,13 +65,16 @@ class Quantity(Field):
                or (self.lt is not None and not x < self.lt) or (self.le is not None and not x <= self.le))
         if bad:
             raise FieldError(f"out of range: expected {self.expected()}")
+        if self.within is not None and not self.within[0] <= x <= self.within[1]:
+            raise FieldError(f"outside the physical range the model is checked for: expected {self.expected()}")
         return x
 
     def expected(self) -> str:
         bounds = [f"> {self.gt:g}" if self.gt is not None else "", f">= {self.ge:g}" if self.ge is not None else "",
                   f"< {self.lt:g}" if self.lt is not None else "", f"<= {self.le:g}" if self.le is not None else ""]
         text = " and ".join(b for b in bounds if b)
-        return f"a {units.unit_name(self.dim)}" + (f" {text}" if text else "")
+        span = "" if self.within is None else f", within [{self.within[0]:g}, {self.within[1]:g}]"
+        return f"a {units.unit_name(self.dim)}" + (f" {text}" if text else "") + span
 
 
 @dataclass(frozen=True)
@@ -136,49 +144,72 @@ class Flag(Field):
 
 @dataclass(frozen=True)
 class Vector(Field):
-    """A fixed-length list of quantities of one dimension."""
+    """A fixed-length list of quantities of one dimension, each at most `max_abs` in size (SI)."""
 
     dim: Dim = units.NONE
     length: int = 3
     positive: bool = False
+    max_abs: float | None = None
 
     def parse(self, value):
         if not isinstance(value, list) or len(value) != self.length:
             raise FieldError(f"expected {self.expected()}")
-        item = Quantity(dim=self.dim, gt=0.0 if self.positive else None)
-        return tuple(item.parse(v) for v in value)
+        item = Quantity(dim=self.dim, gt=0.0 if self.positive else None, le=self.max_abs,
+                        ge=None if self.max_abs is None or self.positive else -self.max_abs)
+        try:
+            return tuple(item.parse(v) for v in value)
+        except FieldError:
+            raise FieldError(f"expected {self.expected()}") from None
 
     def expected(self) -> str:
         sign = "positive " if self.positive else ""
-        return f"a list of {self.length} {sign}values, each a {units.unit_name(self.dim)}"
+        bound = "" if self.max_abs is None else f" of size <= {self.max_abs:g}"
+        return f"a list of {self.length} {sign}values, each a {units.unit_name(self.dim)}{bound}"
 
 
 @dataclass(frozen=True)
 class Schedule(Field):
-    """A constant or a piecewise-linear `{times = [...], values = [...]}` (times in s, increasing)."""
+    """A constant or a piecewise-linear `{times = [...], values = [...]}` (times in s, increasing).
+
+    Values lie in [ge, le]; times in [0, max_time]; at most `max_points` knots (each knot costs the
+    reference a solve, so a schedule of 10^5 knots is refused here rather than hanging a run).
+    """
 
     dim: Dim = units.NONE
     ge: float | None = None
+    le: float | None = None
+    max_points: int = 10_000
+    max_time: float = 1e6
 
     def parse(self, value):
-        item = Quantity(dim=self.dim, ge=self.ge)
+        item = Quantity(dim=self.dim, ge=self.ge, le=self.le)
         if not isinstance(value, dict):
             return ((0.0,), (item.parse(value),))
         extra = set(value) - {"times", "values"}
         if extra or not isinstance(value.get("times"), list) or not isinstance(value.get("values"), list):
             raise FieldError(f"expected {self.expected()}")
-        times = tuple(Quantity(dim=units.TIME, ge=0.0).parse(t) for t in value["times"])
+        if max(len(value["times"]), len(value["values"])) > self.max_points:
+            raise FieldError(f"{len(value['times'])} times: expected at most {self.max_points} knots")
+        times = tuple(Quantity(dim=units.TIME, ge=0.0, le=self.max_time).parse(t) for t in value["times"])
         values = tuple(item.parse(v) for v in value["values"])
         if not times or len(times) != len(values):
             raise FieldError("times and values must be non-empty lists of the same length")
         if any(b <= a for a, b in zip(times, times[1:])):
-            raise FieldError(f"times must be strictly increasing, got {list(times)}")
+            raise FieldError(f"times must be strictly increasing, got {_shown(times)}")
         return times, values
 
     def expected(self) -> str:
-        bound = f" >= {self.ge:g}" if self.ge is not None else ""
-        return (f"a {units.unit_name(self.dim)}{bound}, or {{times = [...] (s, increasing), "
-                f"values = [...]}} (piecewise linear, held after the last time)")
+        bound = " and ".join(b for b in (f">= {self.ge:g}" if self.ge is not None else "",
+                                          f"<= {self.le:g}" if self.le is not None else "") if b)
+        return (f"a {units.unit_name(self.dim)}{' ' + bound if bound else ''}, or {{times = [...] (s, increasing, "
+                f"<= {self.max_time:g}), values = [...]}} (piecewise linear, held after the last time; "
+                f"at most {self.max_points} knots)")
+
+
+def _shown(values, limit: int = 8) -> str:
+    """A list for a message, shortened: a bad schedule of 10^4 knots is still one readable line."""
+    items = [f"{v:g}" for v in values[:limit]]
+    return "[" + ", ".join(items) + (f", ... ({len(values)} in all)" if len(values) > limit else "") + "]"
 
 
 @dataclass
@@ -189,8 +220,18 @@ class Problems:
     lines: list = dc_field(default_factory=list)
 
     def add(self, where: str, value, message: str) -> None:
-        shown = "" if value is REQUIRED else f" = {value!r}"
+        shown = "" if value is REQUIRED else f" = {_short_repr(value)}"
         self.lines.append(f"{self.source}: {where}{shown}: {message}")
+
+
+def _short_repr(value, limit: int = 120) -> str:
+    """repr of a value on one line, cut at `limit` characters (a bad table may hold 10^5 numbers)."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        return "<nested too deeply>"
+    text = text.replace("\n", "\\n")
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
 
 
 def parse_table(table: dict, fields: dict, where: str, problems: Problems) -> dict:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import math
 from pathlib import Path
 
 import numpy as np
@@ -52,35 +53,49 @@ def import_results(csv_path, tool: str, scenario_name: str, run_dir=None) -> lis
 
 
 def _read_rows(path: Path) -> list[dict]:
-    with path.open(newline="", encoding="utf-8") as handle:
-        reader = csv.DictReader(line for line in handle if not line.lstrip().startswith("#"))
-        missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
-        if missing:
-            raise CsvFormatError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(REQUIRED)}")
-        rows = list(reader)
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            reader = csv.DictReader(line for line in handle if not line.lstrip().startswith("#"))
+            missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
+            if missing:
+                raise CsvFormatError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(REQUIRED)}")
+            rows = list(reader)
+    except UnicodeDecodeError as exc:
+        raise CsvFormatError(f"{path}: not UTF-8 text (byte {exc.start}); save the CSV as UTF-8") from None
+    except csv.Error as exc:
+        raise CsvFormatError(f"{path}: not a readable CSV: {exc}") from None
     if not rows:
         raise CsvFormatError(f"{path}: no data rows")
     return rows
 
 
-def _number(row: dict, key: str, path: Path, line: int, optional=False):
+def _number(row: dict, key: str, path: Path, line: int, optional=False, ge: float | None = None):
+    """A finite number (>= ge when given) from one cell; None for an empty optional cell."""
     text = (row.get(key) or "").strip()
     if not text and optional:
         return None
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise CsvFormatError(f"{path}: row {line}: {key} = {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise CsvFormatError(f"{path}: row {line}: {key} = {text!r}: expected a finite number")
+    if ge is not None and value < ge:
+        raise CsvFormatError(f"{path}: row {line}: {key} = {text!r}: expected a number >= {ge:g}")
+    return value
 
 
 def _series(rows: list, scenario, path: Path) -> dict:
     """t_s, tip_angle_deg, pressure_pa, contact_force_n (|net force on the obstacles| [N], or None)."""
     n = len(rows)
-    times = [_number(r, "t_s", path, i + 2, optional=True) for i, r in enumerate(rows)]
+    times = [_number(r, "t_s", path, i + 2, optional=True, ge=0.0) for i, r in enumerate(rows)]
     if any(t is None for t in times):
         # a static sweep without times: the rows are load points spread over the scenario's duration
         times = list(np.linspace(0.0, scenario.simulation.duration, n + 1)[1:]) if n > 1 else [scenario.simulation.duration]
-    force = [_number(r, "contact_force_n", path, i + 2, optional=True) for i, r in enumerate(rows)]
+    for i in range(1, n):
+        if not times[i] > times[i - 1]:
+            raise CsvFormatError(f"{path}: row {i + 2}: t_s = {times[i]:g}: times must increase (previous row {times[i - 1]:g})")
+    force = [_number(r, "contact_force_n", path, i + 2, optional=True, ge=0.0) for i, r in enumerate(rows)]
     return {"t_s": [float(t) for t in times],
             "tip_angle_deg": [_number(r, "tip_angle_deg", path, i + 2) for i, r in enumerate(rows)],
             "pressure_pa": [_number(r, "pressure_pa", path, i + 2) for i, r in enumerate(rows)],
@@ -99,6 +114,8 @@ def _shape(row: dict, path: Path):
         x, z = np.array([float(v) for v in xs.split(";")]), np.array([float(v) for v in zs.split(";")])
     except ValueError:
         raise CsvFormatError(f"{path}: centreline_x_m / centreline_z_m must be ';'-separated numbers") from None
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
+        raise CsvFormatError(f"{path}: centreline_x_m / centreline_z_m: expected finite numbers")
     if len(x) != len(z) or len(x) < 3:
         raise CsvFormatError(f"{path}: centreline needs >= 3 points and as many x as z values")
     s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(z)))])  # inextensible: chord arclength

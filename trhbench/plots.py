@@ -14,39 +14,85 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from trhbench import spec
+from trhbench import results, spec
 from trhbench.backends import registry
 
 # Qualitative colours, distinguishable on white (matplotlib tab10 without its grey, then three more);
-# grey and black are kept for obstacles and the reference.
+# grey and black are kept for obstacles and the reference. Backends past these get generated hues.
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
            "#17becf", "#393b79", "#7b4173", "#8ca252")
 REFERENCE_COLOR = "#000000"
 OBSTACLE_COLOR = "#9aa0a6"
 ERROR_FLOOR_PCT = 1e-3  # errors below this are drawn at it on the log axis [%]
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+FRAME_LENGTHS = 3.0  # plots and viewer show what lies within this many finger lengths of the clamp
 
 
 def palette(names) -> dict[str, str]:
     """Colour (hex '#rrggbb') of each backend name, the same in every plot and in the viewer.
 
     Registered backends keep their registry position, so a backend has the same colour in every
-    run; other names follow in sorted order. Past len(PALETTE) backends colours repeat.
+    run and a new backend needs no edit here; other names follow in sorted order.
     """
     known = list(registry.BACKENDS)
-    extra = sorted(set(names) - set(known))
-    order = known + extra
-    return {name: PALETTE[order.index(name) % len(PALETTE)] for name in names}
+    order = known + sorted(set(names) - set(known))
+    return {name: colour(order.index(name)) for name in names}
+
+
+def colour(i: int) -> str:
+    """The i-th backend colour: PALETTE, then hues a golden angle apart (no two alike, none grey)."""
+    if i < len(PALETTE):
+        return PALETTE[i]
+    import colorsys
+
+    hue = (0.13 + 0.618034 * (i - len(PALETTE))) % 1.0
+    lightness = (0.38, 0.5, 0.62)[(i - len(PALETTE)) % 3]
+    r, g, b = colorsys.hls_to_rgb(hue, lightness, 0.75)
+    return f"#{round(r * 255):02x}{round(g * 255):02x}{round(b * 255):02x}"
+
+
+def framed_box(size, pos, length: float):
+    """(size, position) arrays of the part of a box within FRAME_LENGTHS finger lengths of the clamp, or None.
+
+    An obstacle 10^6 m away (or a floor 10^6 m wide) would otherwise set the plot limits, the
+    camera distance and the lane pitch, and the finger would shrink to a point.
+    """
+    import numpy as np
+
+    size, pos, reach = np.asarray(size, float), np.asarray(pos, float), FRAME_LENGTHS * length
+    lo = np.maximum(pos - size / 2, [-reach, -reach, -reach])
+    hi = np.minimum(pos + size / 2, [length + reach, reach, reach])
+    if np.any(hi <= lo):
+        return None
+    return hi - lo, (hi + lo) / 2
 
 
 def scenario_order(doc: dict) -> list[str]:
-    """Scenario ids in the order they first appear in the records."""
-    return list(dict.fromkeys(r["scenario"] for r in doc["records"]))
+    """Scenario labels in the order they first appear in the records: the id, or `id@spec_hash` for
+    each physics when one id comes with several (a shipped file and an edited copy)."""
+    hashes: dict[str, set] = {}
+    for r in doc["records"]:
+        hashes.setdefault(r["scenario"], set()).add(r.get("spec_hash"))
+    return list(dict.fromkeys(r["scenario"] if len(hashes[r["scenario"]]) == 1 else f"{r['scenario']}@{r.get('spec_hash')}"
+                              for r in doc["records"]))
 
 
 def records_of(doc: dict, scenario: str) -> list[dict]:
-    """The records of one scenario, in run order."""
-    return [r for r in doc["records"] if r["scenario"] == scenario]
+    """The records of one scenario label (an id, or `id@spec_hash`), in run order."""
+    sid, _, spec_hash = scenario.partition("@")
+    return [r for r in doc["records"] if r["scenario"] == sid and (not spec_hash or r.get("spec_hash") == spec_hash)]
+
+
+def reference_of(doc: dict, scenario: str) -> dict:
+    """The reference of a scenario label: that of its records' (id, spec_hash), {} if none."""
+    records = records_of(doc, scenario)
+    return results.reference(doc, records[0]["scenario"], records[0].get("spec_hash")) if records else {}
+
+
+def file_stem(scenario: str) -> str:
+    """A plot file name part for a scenario label: the id without version (plus the hash for `id@hash`)."""
+    sid, _, spec_hash = scenario.partition("@")
+    return sid.rsplit("-v", 1)[0] + (f"_{spec_hash}" if spec_hash else "")
 
 
 def load_scenario(records: list[dict]) -> spec.Scenario | None:
@@ -89,13 +135,17 @@ def _legend(ax, loc: str, outside: bool = False) -> None:
 
 
 def _obstacle_patches(ax, scenario: spec.Scenario | None) -> None:
-    """Obstacles as grey rectangles in the x-z plane [mm]."""
+    """Obstacles as grey rectangles in the x-z plane [mm], cut to the frame; those beyond it named in a note."""
     from matplotlib.patches import Rectangle
 
-    for i, ob in enumerate(scenario.obstacles if scenario else ()):
-        (sx, _, sz), (px, _, pz) = ob.size, ob.position
+    obstacles = scenario.obstacles if scenario else ()
+    boxes = [box for ob in obstacles if (box := framed_box(ob.size, ob.position, scenario.finger.length))]
+    for i, ((sx, _, sz), (px, _, pz)) in enumerate(boxes):
         ax.add_patch(Rectangle(((px - sx / 2) * 1e3, (pz - sz / 2) * 1e3), sx * 1e3, sz * 1e3,
                                color=OBSTACLE_COLOR, alpha=0.5, label="obstacle" if i == 0 else None))
+    if len(boxes) < len(obstacles):
+        ax.text(0.01, 0.01, f"{len(obstacles) - len(boxes)} obstacle(s) beyond {FRAME_LENGTHS:g} finger lengths: "
+                "not drawn", transform=ax.transAxes, fontsize=7, color="#555555")
 
 
 def shape_figure(scenario_id: str, records: list[dict], reference: dict, colors: dict, scenario=None):
@@ -243,8 +293,8 @@ def write_all(doc: dict, run_dir) -> list[Path]:
     colors = palette(list(dict.fromkeys(r["backend"] for r in doc["records"])))
     paths = []
     for sid in scenario_order(doc):
-        records, ref = records_of(doc, sid), (doc.get("references") or {}).get(sid) or {}
-        scenario, name = load_scenario(records), sid.rsplit("-v", 1)[0]
+        records, ref = records_of(doc, sid), reference_of(doc, sid)
+        scenario, name = load_scenario(records), file_stem(sid)
         paths.append(_save(shape_figure(sid, records, ref, colors, scenario), out / f"shape_{name}.png"))
         paths.append(_save(tip_angle_figure(sid, records, ref, colors), out / f"tip_angle_{name}.png"))
         if _has_contact(scenario, ref, records):

@@ -8,7 +8,7 @@ import json
 import shutil
 from pathlib import Path
 
-from trhbench import report
+from trhbench import report, results
 from trhbench.results import atomic_write
 
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
@@ -36,7 +36,7 @@ def summary_table(doc: dict) -> str:
     """Backends as rows; tip-angle error per scenario, contact-force error where there is contact,
     and the slowest real-time factor over the scenarios."""
     groups = _by_scenario(doc)
-    contact = [s for s, rs in groups.items() if doc["references"].get(s, {}).get("contact") not in (None, "none")]
+    contact = [s for s, rs in groups.items() if results.reference(doc, s).get("contact") not in (None, "none")]
     head = ["backend"] + [f"{_name(s)} tip err [%]" for s in groups] + [f"{_name(s)} force err [%]" for s in contact]
     head.append("slowest RTF")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -37,10 +37,25 @@ def scenario_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def partial_note(doc: dict) -> list[str]:
+    """Lines saying the run is partial (interrupted, `complete: false`) and how to finish it; [] if complete."""
+    info = doc.get("manifest") or {}
+    lines = []
+    if info.get("complete") is False:
+        lines += [f"**Partial run**: {info.get('cases_done', len(doc['records']))} of {info.get('cases_total', '?')} "
+                  "cases finished (interrupted); `bench run --resume DIR` runs the rest.", ""]
+    if doc.get("other_records"):
+        lines += [f"{len(doc['other_records'])} finished record(s) of cases not in the last invocation are kept "
+                  "in results.json (`other_records`), not shown here.", ""]
+    return lines
+
+
 def markdown(doc: dict) -> str:
     """The whole report: manifest summary, then a table per scenario."""
+    from trhbench import plots
+
     info = doc["manifest"]
-    out = ["# trhbench comparison", "",
+    out = ["# trhbench comparison", "", *partial_note(doc),
            f"- command: `{info.get('command')}`",
            f"- commit: `{info.get('commit')}`{' (dirty)' if info.get('dirty') else ''}, date {info.get('date_utc')}",
            f"- machine: {info.get('cpu')} ({info.get('cpu_count')} cores), {info.get('platform')}, Python {info.get('python')}",
@@ -48,11 +63,8 @@ def markdown(doc: dict) -> str:
            "Final-state errors are against the planar elastica at the final load, trajectory errors (traj, "
            "max dev, peak) against the dynamic reference (see docs/metrics.md). "
            "RTF = simulated time / stepping wall time; setup (model build, JIT, meshing) is apart.", ""]
-    by_scenario: dict[str, list] = {}
-    for r in doc["records"]:
-        by_scenario.setdefault(r["scenario"], []).append(r)
-    for scenario, records in by_scenario.items():
-        ref = doc.get("references", {}).get(scenario, {})
+    for scenario in plots.scenario_order(doc):
+        records, ref = plots.records_of(doc, scenario), plots.reference_of(doc, scenario)
         out += [f"## {scenario}", ""]
         if ref.get("problem"):
             out += [f"No reference: {ref['problem']}", ""]

@@ -24,63 +24,67 @@ SCHEMA_VERSION = 1
 # package data, so an installed wheel finds them as well as a checkout (scenarios/ is trhbench.scenarios)
 SCENARIO_DIR = Path(str(resources.files("trhbench.scenarios")))
 
+# Physical ranges in the tables below keep every input finite through the model (EI ~ E b h^3: a
+# length of 1e120 m or a thickness of 1e-120 m would overflow or vanish); the schema shows them.
+MAX_SAMPLES = 100_000  # recorded samples per case (duration / output_interval)
+
 # Defaults are choices inside the seed's Table 1 ranges (TPU: E 1–5 MPa, nu 0.4–0.5,
 # rho 1.1–1.2 g/cm^3); no measured TRH geometry is public. EI = E b h^3 / 12 = 1.08e-3 N*m^2 lies in
 # the 1e-3–1e-2 N*m^2 range of published 0.1 m soft fingers (SoMo calibration).
 FINGER = {
-    "length": Quantity(0.1, "finger length along +x from the clamp", units.LENGTH, gt=0),
-    "width": Quantity(0.02, "width along y", units.LENGTH, gt=0),
-    "thickness": Quantity(0.006, "thickness along z (bending direction)", units.LENGTH, gt=0),
-    "youngs_modulus": Quantity(3e6, "Young's modulus (TPU range 1–5 MPa)", units.PRESSURE, gt=0),
+    "length": Quantity(0.1, "finger length along +x from the clamp", units.LENGTH, gt=0, within=(1e-3, 10)),
+    "width": Quantity(0.02, "width along y", units.LENGTH, gt=0, within=(1e-4, 1)),
+    "thickness": Quantity(0.006, "thickness along z (bending direction)", units.LENGTH, gt=0, within=(1e-5, 1)),
+    "youngs_modulus": Quantity(3e6, "Young's modulus (TPU range 1–5 MPa)", units.PRESSURE, gt=0, within=(1e3, 1e12)),
     "poisson_ratio": Quantity(0.45, "Poisson's ratio (TPU 0.4–0.5)", units.NONE, gt=-1, lt=0.5),
-    "density": Quantity(1150.0, "density (TPU 1.1–1.2 g/cm^3)", units.DENSITY, gt=0),
+    "density": Quantity(1150.0, "density (TPU 1.1–1.2 g/cm^3)", units.DENSITY, gt=0, within=(1, 1e5)),
     "damping_ratio": Quantity(0.2, "Kelvin–Voigt bending damping as the modal damping ratio of the "
-                              "first cantilever mode in vacuum", units.NONE, ge=0),
+                              "first cantilever mode in vacuum", units.NONE, ge=0, le=100),
 }
 # Flexor defaults: 10 segments of 6 mm over 6 mm tubes as long as the finger is wide keep a < r
 # (eq 4) over the whole range and give ~180 deg at 45 kPa on the default finger.
 ACTUATOR = {
     "model": Choice("flexor", "torque model: flexor (eqs 1–4), extensor (eq 5), or a prescribed moment",
                     ("flexor", "extensor", "constant_moment")),
-    "segments": Integer(10, "number of flexor segments n (eq 4)", ge=1),
-    "segment_width": Quantity(0.006, "segment width w (eq 4)", units.LENGTH, gt=0),
-    "tube_radius": Quantity(0.006, "tube radius r (eqs 1–5)", units.LENGTH, gt=0),
-    "tube_length": Quantity(0.02, "tube length l (eqs 1, 2, 5)", units.LENGTH, gt=0),
-    "contact_radius": Quantity(0.006, "contact radius r_c (eq 3, reported only)", units.LENGTH, gt=0),
+    "segments": Integer(10, "number of flexor segments n (eq 4)", ge=1, le=1000),
+    "segment_width": Quantity(0.006, "segment width w (eq 4)", units.LENGTH, gt=0, within=(1e-5, 1)),
+    "tube_radius": Quantity(0.006, "tube radius r (eqs 1–5)", units.LENGTH, gt=0, within=(1e-5, 1)),
+    "tube_length": Quantity(0.02, "tube length l (eqs 1, 2, 5)", units.LENGTH, gt=0, within=(1e-5, 10)),
+    "contact_radius": Quantity(0.006, "contact radius r_c (eq 3, reported only)", units.LENGTH, gt=0, within=(1e-5, 1)),
     "pressure": Schedule(None, "gauge supply pressure at the surface; required for flexor/extensor",
-                         units.PRESSURE),
+                         units.PRESSURE, ge=-1e8, le=1e8),
     "supply": Choice("pneumatic", "air line (pneumatic) or liquid-filled line (hydraulic)",
                      ("pneumatic", "hydraulic")),
     "line_fluid_density": Quantity(None, "density of the supply line's fluid; default 1.2 kg/m^3 "
-                                   "(pneumatic) or 998 kg/m^3 (hydraulic)", units.DENSITY, ge=0),
+                                   "(pneumatic) or 998 kg/m^3 (hydraulic)", units.DENSITY, ge=0, le=1e5),
     "hydrostatics": Choice("differential", "membrane pressure at depth: differential "
                            "P + (rho_line - rho_medium) g h, or the seed's eq 19 P + rho_medium g h",
                            ("differential", "seed_eq19")),
     "moment": Schedule(None, "internal bending moment for constant_moment; positive curls like "
-                       "inflation (toward -z)", units.MOMENT),
+                       "inflation (toward -z)", units.MOMENT, ge=-1e4, le=1e4),
 }
 ENVIRONMENT = {
-    "gravity": Vector((0.0, 0.0, -9.81), "gravity vector; [0, 0, 0] turns it off", units.ACCELERATION),
+    "gravity": Vector((0.0, 0.0, -9.81), "gravity vector; [0, 0, 0] turns it off", units.ACCELERATION, max_abs=1e4),
     "medium": Choice("air", "surrounding fluid; custom needs fluid_density and fluid_viscosity",
                      ("air", "fresh_water", "sea_water", "custom")),
-    "depth": Quantity(0.0, "depth of the clamp below the surface", units.LENGTH, ge=0),
-    "fluid_density": Quantity(None, "override of the medium's density", units.DENSITY, gt=0),
-    "fluid_viscosity": Quantity(None, "override of the medium's dynamic viscosity", units.VISCOSITY, gt=0),
+    "depth": Quantity(0.0, "depth of the clamp below the surface", units.LENGTH, ge=0, le=11000),
+    "fluid_density": Quantity(None, "override of the medium's density", units.DENSITY, gt=0, le=1e5),
+    "fluid_viscosity": Quantity(None, "override of the medium's dynamic viscosity", units.VISCOSITY, gt=0, le=1e6),
     "drag_coefficient": Quantity(None, "normal drag coefficient C_D of the strip; default 1.2 "
-                                 "(flat plate of aspect ratio ~5, Hoerner/DNV)", units.NONE, ge=0),
+                                 "(flat plate of aspect ratio ~5, Hoerner/DNV)", units.NONE, ge=0, le=100),
     "added_mass_coefficient": Quantity(None, "factor on the strip's 2-D added mass rho pi (b/2)^2; "
                                        "default from DNV-RP-H103 for the plate's aspect ratio L/b",
-                                       units.NONE, ge=0),
+                                       units.NONE, ge=0, le=100),
 }
 OBSTACLE = {
     "shape": Choice("box", "obstacle shape", ("box",)),
-    "size": Vector(REQUIRED, "full edge lengths along x, y, z", units.LENGTH, positive=True),
-    "position": Vector(REQUIRED, "centre position (fixed in the world)", units.LENGTH),
-    "friction": Quantity(0.0, "Coulomb friction coefficient with the finger", units.NONE, ge=0),
+    "size": Vector(REQUIRED, "full edge lengths along x, y, z", units.LENGTH, positive=True, max_abs=1e7),
+    "position": Vector(REQUIRED, "centre position (fixed in the world)", units.LENGTH, max_abs=1e7),
+    "friction": Quantity(0.0, "Coulomb friction coefficient with the finger", units.NONE, ge=0, le=100),
 }
 SIMULATION = {
-    "duration": Quantity(REQUIRED, "simulated time", units.TIME, gt=0),
-    "output_interval": Quantity(0.01, "sampling interval of the recorded series", units.TIME, gt=0),
+    "duration": Quantity(REQUIRED, "simulated time", units.TIME, gt=0, le=1e6),
+    "output_interval": Quantity(0.01, "sampling interval of the recorded series", units.TIME, gt=0, within=(1e-6, 1e6)),
 }
 TOP = {
     "id": Text(REQUIRED, "scenario id with a version, e.g. fold_inflation-v1", r"[a-z][a-z0-9_]*-v\d+"),
@@ -303,6 +307,10 @@ def from_dict(data: dict, source: str = "<memory>") -> Scenario:
     if sim["output_interval"] > sim["duration"]:
         problems.add("simulation.output_interval", sim["output_interval"],
                      f"must not exceed simulation.duration = {sim['duration']:g} s")
+    elif sim["duration"] / sim["output_interval"] > MAX_SAMPLES:
+        problems.add("simulation.output_interval", sim["output_interval"],
+                     f"gives {sim['duration'] / sim['output_interval']:.3g} samples over {sim['duration']:g} s; "
+                     f"expected at most {MAX_SAMPLES} (a longer interval)")
     _check_backend_settings(backends, problems)
     if problems.lines:
         raise SpecError(problems.lines)
@@ -328,6 +336,10 @@ def load(path) -> Scenario:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SpecError([f"{path}: TOML syntax error: {exc}"]) from None
+    except RecursionError:
+        raise SpecError([f"{path}: TOML nested too deeply to read"]) from None
+    except UnicodeDecodeError as exc:
+        raise SpecError([f"{path}: not UTF-8 text (byte {exc.start})"]) from None
     except OSError as exc:
         raise SpecError([f"{path}: cannot read: {exc.strerror}"]) from None
     return from_dict(data, str(path))

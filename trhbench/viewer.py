@@ -64,8 +64,9 @@ class Geometry:
     length: float
     width: float
     thickness: float
-    obstacles: tuple  # of (size (3,), position (3,)) [m]
+    obstacles: tuple  # of (size (3,), position (3,)) [m], clipped to the frame (FRAME_LENGTHS)
     duration: float
+    far: int = 0  # obstacles wholly outside the frame: not drawn, named on the first lane
 
 
 class _TextTexture:
@@ -96,7 +97,7 @@ def draw(vis, doc: dict, scenario: str | None = None) -> list[Lane]:
         raise ValueError(f"no records for scenario {scenario!r}; the run has {', '.join(plots.scenario_order(doc))}")
     geo = geometry(records)
     lanes = make_lanes(records, geo)
-    shape = ((doc.get("references") or {}).get(scenario) or {}).get("shape")
+    shape = plots.reference_of(doc, scenario).get("shape")
     _stage(vis)
     for lane in lanes:
         _draw_lane(vis, lane, geo, shape)
@@ -111,8 +112,10 @@ def geometry(records: list[dict]) -> Geometry:
     """Finger size and obstacles from the scenario spec, else defaults sized from the frames."""
     sc = plots.load_scenario(records)
     if sc is not None:
-        obstacles = tuple((np.array(o.size), np.array(o.position)) for o in sc.obstacles)
-        return Geometry(sc.finger.length, sc.finger.width, sc.finger.thickness, obstacles, sc.simulation.duration)
+        boxes = [plots.framed_box(o.size, o.position, sc.finger.length) for o in sc.obstacles]
+        near = tuple(b for b in boxes if b is not None)
+        return Geometry(sc.finger.length, sc.finger.width, sc.finger.thickness, near, sc.simulation.duration,
+                        far=len(boxes) - len(near))
     ok = [r for r in records if r.get("frames")]
     length = _polyline_length(ok[0]["frames"]["x_m"][0], ok[0]["frames"]["z_m"][0]) if ok else 0.1
     duration = max((r["frames"]["t_s"][-1] for r in ok), default=1.0)
@@ -194,6 +197,9 @@ def _draw_lane(vis, lane: Lane, geo: Geometry, shape: dict | None) -> None:
                                      g.MeshBasicMaterial(color=GHOST_COLOR, opacity=0.25, side=2))
     _draw_label(base["label"], lane.backend, 48, 0.0, geo)
     _draw_label(base["label_detail"], lane.detail, 36, -1.0, geo)
+    if geo.far and lane.y_m == 0.0:
+        _draw_label(base["label_far"], f"{geo.far} obstacle(s) beyond {plots.FRAME_LENGTHS:g} finger lengths: not shown",
+                    24, -2.0, geo)
     if lane.x_m is not None:
         _draw_finger(base["finger"], lane, geo)
 

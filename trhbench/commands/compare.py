@@ -1,14 +1,19 @@
-"""`bench compare OLD NEW`: per case and metric, old, new, ratio; exit 1 on a regression."""
+"""`bench compare OLD NEW`: per case (id, spec_hash, backend) and metric, old, new, ratio; exit 1 on a regression."""
 from __future__ import annotations
 
+import math
 import sys
 
 from trhbench import compare, results
 
 
 def _fraction(text: str) -> float:
+    """'5%' or 0.05 as a fraction; argparse turns the ValueError into a usage error."""
     text = text.strip()
-    return float(text[:-1]) / 100 if text.endswith("%") else float(text)
+    value = float(text[:-1]) / 100 if text.endswith("%") else float(text)
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(text)
+    return value
 
 
 def add_parser(sub) -> None:
@@ -27,6 +32,11 @@ def main(args) -> int:
         return 2
     rows = compare.compare(old, new, args.threshold, args.timings)
     print(compare.markdown(rows))
+    for line in compare.physics_changes(rows):
+        print(line, file=sys.stderr)
+    added = sum(r.metric == "status" and str(r.new).startswith("added") for r in rows)
     bad = [r for r in rows if r.regressed]
-    print(f"\n{len(bad)} regression(s) past {args.threshold:.1%}" if bad else "\nno regressions", file=sys.stderr)
+    tail = f"; {added} case(s) only in {args.new}" if added else ""
+    print(f"\n{len(bad)} regression(s) past {args.threshold:.1%}{tail}" if bad else f"\nno regressions{tail}",
+          file=sys.stderr)
     return 1 if bad else 0

@@ -1,11 +1,11 @@
 """`bench import FILE --tool T --scenario NAME --into DIR`: results computed elsewhere join a run."""
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from trhbench import metrics, results, spec
+from trhbench.execution import check_writable, references_for
 from trhbench.model import Actuation
 
 
@@ -40,21 +40,38 @@ def main(args) -> int:
     try:
         scenario = spec.load(spec.resolve(args.scenario))
         records = importer.import_results(args.file, args.tool, args.scenario, args.into)
-    except (spec.SpecError, importer.CsvFormatError, OSError) as exc:
-        print(str(exc), file=sys.stderr)
+        run_dir = Path(args.into)
+        doc = _run_doc(run_dir)
+    except (spec.SpecError, importer.CsvFormatError, OSError, ValueError) as exc:
+        print(_one_line(exc), file=sys.stderr)
         return 2
     for record in records:
         score(record, scenario)
-    run_dir = Path(args.into)
-    if not (run_dir / "results.json").exists():
-        results.write(run_dir, [], {}, command=["bench", *sys.argv[1:]])
-    doc = results.read(run_dir)
-    same = (records[0]["backend"], scenario.id)
-    doc["records"] = [r for r in doc["records"] if (r["backend"], r["scenario"]) != same] + records
-    doc["references"].setdefault(scenario.id, metrics.reference(scenario).to_dict())
+    same = (records[0]["backend"], scenario.id, scenario.spec_hash)
+    doc["records"] = [r for r in doc["records"] if (r["backend"], r["scenario"], r.get("spec_hash")) != same] + records
+    key = results.reference_key(scenario.id, scenario.spec_hash)
+    if key not in doc["references"]:
+        doc["references"].update(references_for([scenario]))
     doc["manifest"].setdefault("imports", []).append(
         {"file": str(args.file), "tool": args.tool, "scenario": scenario.id, "sha256": records[0]["settings"]["sha256"]})
-    results.atomic_write(run_dir / "results.json", json.dumps(doc, indent=1))
+    results.atomic_write(run_dir / "results.json", results.dumps(doc, indent=1))
     results.atomic_write(run_dir / "results.csv", results.to_csv(doc["records"]))
     print(f"added {len(records)} record(s) from {args.file} to {run_dir / 'results.json'}", file=sys.stderr)
     return 0
+
+
+def _one_line(exc: Exception) -> str:
+    """An error as one line: an OSError as 'FILE: reason' (no errno tuple)."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc)
+
+
+def _run_doc(run_dir: Path) -> dict:
+    """The run's results document, a new empty one if DIR has none (ValueError if DIR is unusable)."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"--into {run_dir}: exists and is not a directory")
+    if not (run_dir / "results.json").exists():
+        check_writable(run_dir, "--into")
+        results.write(run_dir, [], {}, command=["bench", *sys.argv[1:]])
+    return results.read(run_dir)

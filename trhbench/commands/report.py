@@ -43,12 +43,12 @@ def _publish(doc: dict, run_dir: Path, out: Path) -> list[Path]:
 
         # one page (about 5 MB with every backend): the scenario with obstacles shows the most;
         # `bench view DIR --scenario NAME --html FILE` makes the others
-        scenarios = list(dict.fromkeys(r["scenario"] for r in doc["records"]))
-        with_contact = [s for s in scenarios if doc["references"].get(s, {}).get("contact") not in (None, "none")]
+        scenarios = plots.scenario_order(doc)
+        with_contact = [s for s in scenarios if plots.reference_of(doc, s).get("contact") not in (None, "none")]
         scenario = (with_contact or scenarios)[0]
         for old in out.glob("viewer_*.html"):
             old.unlink()
-        path = out / f"viewer_{scenario.rsplit('-v', 1)[0]}.html"
+        path = out / f"viewer_{plots.file_stem(scenario)}.html"
         results.atomic_write(path, viewer.static_html(doc, scenario))
         viewers.append(path)
     except ImportError as exc:  # meshcat missing: the tables and plots are still published

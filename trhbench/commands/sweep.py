@@ -14,12 +14,19 @@ from pathlib import Path
 
 from trhbench import results, spec, sweep, units
 from trhbench.backends import registry
-from trhbench.commands.run import (INTERRUPTED, UsageError, add_execution_options, execute, parse_overrides,
-                                   parse_value, run_dir_of, split_assignment)
+from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
+                                      parse_overrides, parse_value, run_dir_of, split_assignment)
+from trhbench.execution import INTERRUPTED, execute
 from trhbench.runner import case_key, resolved_settings
 
 PLAN_FILE = "sweep_plan.json"  # the plan of a sweep, so that `--resume DIR` alone can finish it
 FILE_KEYS = {"scenarios", "backends", "grid", "set", "resolution", "quick", "timeout", "target_error", "metric"}
+# what each key of a sweep file must be (checked before use: `grid = 3` is one line, not a traceback)
+FILE_TYPES = {"scenarios": (list, "an array of scenario names or files"), "backends": (list, "an array of backend names"),
+              "grid": (dict, "tables [grid.BACKEND] of KEY = [values]"), "set": (dict, "tables [set.BACKEND] of KEY = value"),
+              "resolution": (dict, "a table BACKEND = KEY"), "quick": (bool, "true or false"),
+              "timeout": ((int, float, str), "a time, e.g. 120 or \"2 min\""),
+              "target_error": ((int, float, str), "a percentage, e.g. \"2%\""), "metric": (str, "a metric name")}
 
 
 def add_parser(sub) -> None:
@@ -59,11 +66,14 @@ def read_file(path: str) -> dict:
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise UsageError(f"{path}: {exc}") from None
+    except RecursionError:
+        raise UsageError(f"{path}: nested too deeply to read") from None
     unknown = set(data) - FILE_KEYS
     if unknown:
         raise UsageError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; expected {', '.join(sorted(FILE_KEYS))}")
+    check_file_types(data, path)
     scenarios = []
     for s in data.get("scenarios", []):
         local = path.parent / s
@@ -74,6 +84,26 @@ def read_file(path: str) -> dict:
             if name not in registry.BACKENDS:
                 raise UsageError(f"{path}: [{table}.{name}]: unknown backend; expected one of {', '.join(registry.BACKENDS)}")
     return data
+
+
+def check_file_types(data: dict, path: Path) -> None:
+    """Each key of a sweep file of the type it must have (UsageError naming the key otherwise)."""
+    for key, (kind, expected) in FILE_TYPES.items():
+        if key in data and (not isinstance(data[key], kind) or (kind is not bool and isinstance(data[key], bool))):
+            raise UsageError(f"{path}: {key} = {data[key]!r}: expected {expected}")
+    for key in ("scenarios", "backends"):
+        if not all(isinstance(v, str) for v in data.get(key, [])):
+            raise UsageError(f"{path}: {key}: expected {FILE_TYPES[key][1]}")
+    for table in ("grid", "set"):
+        for name, keys in data.get(table, {}).items():
+            if not isinstance(keys, dict):
+                raise UsageError(f"{path}: {table}.{name} = {keys!r}: expected {FILE_TYPES[table][1]}")
+    for name, values in data.get("grid", {}).items():
+        for key, value in values.items():
+            if not isinstance(value, list) or not value:
+                raise UsageError(f"{path}: grid.{name}.{key} = {value!r}: expected a non-empty array of values")
+    if not all(isinstance(v, str) for v in data.get("resolution", {}).values()):
+        raise UsageError(f"{path}: resolution: expected {FILE_TYPES['resolution'][1]}")
 
 
 def plan_from(args) -> sweep.Plan:
@@ -100,9 +130,19 @@ def plan_from(args) -> sweep.Plan:
         scenarios=args.scenario or data.get("scenarios") or [str(p) for p in spec.shipped()],
         backends=list(backends), grid=grid, fixed=fixed, resolution=resolution,
         quick=bool(args.quick or data.get("quick", False)),
-        timeout_s=args.timeout if args.timeout is not None else units.to_si(data.get("timeout", 600.0), units.TIME),
+        timeout_s=_timeout(args.timeout, data.get("timeout")),
         target_error_pct=_target(getattr(args, "target_error", None) or data.get("target_error")),
         metric=getattr(args, "metric", None) or data.get("metric", "tip_angle"))
+
+
+def _timeout(option, in_file) -> float:
+    """--timeout, else the file's `timeout` (a time), else the default; finite and > 0."""
+    if option is not None or in_file is None:
+        return check_timeout(option)
+    try:
+        return check_timeout(units.to_si(in_file, units.TIME), "timeout")
+    except units.UnitError as exc:
+        raise UsageError(f"timeout = {in_file!r}: {exc}") from None
 
 
 def _target(value) -> float | None:
@@ -156,17 +196,14 @@ def main(args) -> int:
     try:
         plan = plan_from(args)
         scenarios, cases = check(plan)
-        if args.out is None and not args.resume:
-            args.out = "runs/sweep"
-        run_dir = run_dir_of(args)
+        run_dir = run_dir_of(args, default="runs/sweep")
     except (spec.SpecError, UsageError, ValueError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    run_dir.mkdir(parents=True, exist_ok=True)
     results.atomic_write(run_dir / PLAN_FILE, json.dumps(plan.to_dict(), indent=1))
     print(f"sweep: {len(cases)} cases", file=sys.stderr)
     records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                resume=bool(args.resume), command=["bench", *sys.argv[1:]] if sys.argv else None)
+                                resume=bool(args.resume), command=command_line())
     manifest = results.read(run_dir)["manifest"]
     written = sweep.write(run_dir, sweep.analyse(records, plan), manifest)
     if not complete:

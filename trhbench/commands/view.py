@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--scenario", metavar="NAME", help="scenario id or name (default: the run's first)")
     p.add_argument("--html", metavar="FILE", help="write a self-contained HTML page instead of serving")
-    p.add_argument("--port", type=int, metavar="N", help="web port on 127.0.0.1 (default: first free from 7000)")
+    p.add_argument("--port", type=int, metavar="N", help="web port on 127.0.0.1, 1-65535 (default: first free from 7000)")
 
 
 def pick_scenario(doc: dict, wanted: str | None) -> str:
@@ -42,6 +42,18 @@ def write_html(doc: dict, scenario: str, path: Path) -> Path:
     return path
 
 
+def port_free(port: int) -> bool:
+    """Whether 127.0.0.1:port can be bound now (meshcat falls back to another port when it cannot)."""
+    import socket
+
+    with socket.socket() as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def serve(doc: dict, scenario: str, port: int | None) -> int:
     """Serve the scene live until Ctrl-C."""
     from trhbench import viewer
@@ -60,7 +72,18 @@ def serve(doc: dict, scenario: str, port: int | None) -> int:
     return 1
 
 
+def check_port(port: int | None) -> None:
+    """A TCP port (ValueError otherwise): meshcat would otherwise pick another one and print the wrong URL."""
+    if port is not None and not 1 <= port <= 65535:
+        raise ValueError(f"--port {port}: expected a TCP port 1-65535")
+
+
 def main(args) -> int:
+    try:
+        check_port(args.port)
+    except ValueError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
     try:
         doc = results.read(args.dir)
         scenario = pick_scenario(doc, args.scenario)
@@ -72,6 +95,9 @@ def main(args) -> int:
             path = write_html(doc, scenario, Path(args.html))
             print(f"wrote {path} ({scenario})", file=sys.stderr)
             return 0
+        if args.port is not None and not port_free(args.port):
+            print(f"--port {args.port}: already in use on 127.0.0.1", file=sys.stderr)
+            return 2
         return serve(doc, scenario, args.port)
     except ModuleNotFoundError as exc:
         print(f"bench view needs {exc.name}: pip install 'trhbench[viewer]'", file=sys.stderr)
@@ -79,3 +105,6 @@ def main(args) -> int:
     except RuntimeError as exc:
         print(f"viewer: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # --html at a directory or in one that cannot be written
+        print(f"--html {args.html}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        return 2

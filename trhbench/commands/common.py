@@ -1,0 +1,112 @@
+"""Command-line pieces shared by `bench run` and `bench sweep`: options, overrides, the run directory."""
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+import tomllib
+from pathlib import Path
+
+from trhbench import execution
+from trhbench.backends import registry
+
+DEFAULT_TIMEOUT_S = 600.0
+
+
+class UsageError(ValueError):
+    """Bad command-line input (exit status 2)."""
+
+
+def add_execution_options(p, default_workers: int | None) -> None:
+    """--workers, --scheduler, --resume and --force, shared by `bench run` and `bench sweep`."""
+    shown = "1, or every core with --quick" if default_workers is None else default_workers
+    p.add_argument("--workers", type=int, default=default_workers,
+                   help=f"cases at once on this machine (default {shown}; 1 keeps timings clean)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="send the cases to a Dask distributed scheduler, e.g. tcp://10.0.0.1:8786 (--workers is then ignored)")
+    p.add_argument("--resume", metavar="DIR", help="skip the cases already finished in DIR and run the rest into DIR "
+                   "(finished records of other cases stay in DIR's results.json)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the run in --out DIR (its results, report and plots are removed first)")
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """`BACKEND.KEY=VALUE` strings (VALUE in TOML syntax) to {backend: {key: value}}."""
+    out: dict = {}
+    for item in items:
+        name, key, value = split_assignment(item, "--set")
+        out.setdefault(name, {})[key] = parse_value(value)
+    return out
+
+
+def split_assignment(item: str, option: str) -> tuple[str, str, str]:
+    """`BACKEND.KEY=VALUE` to its three parts, checking the backend name."""
+    head, sep, value = item.partition("=")
+    name, dot, key = head.partition(".")
+    if not sep or not dot or name not in registry.BACKENDS:
+        raise UsageError(f"{option} {item!r}: expected BACKEND.KEY=VALUE with BACKEND one of {', '.join(registry.BACKENDS)}")
+    return name, key, value
+
+
+def parse_value(value: str):
+    """A TOML value, or the text itself (a bare word or quantity string, e.g. 2 ms)."""
+    try:
+        return tomllib.loads(f"v = {value}")["v"]
+    except (tomllib.TOMLDecodeError, RecursionError):
+        return value.strip()
+
+
+def check_timeout(value, where: str = "--timeout") -> float:
+    """A per-case timeout [s]: finite and > 0 (None: the default)."""
+    if value is None:
+        return DEFAULT_TIMEOUT_S
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise UsageError(f"{where} {value!r}: expected a finite number of seconds > 0")
+    return float(value)
+
+
+def check_execution(args) -> None:
+    """--workers and --scheduler checked before any work (--workers defaults from --quick)."""
+    if args.workers is None:  # a quick pass is a smoke test: its timings are not for comparing
+        args.workers = (os.cpu_count() or 1) if args.quick else 1
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    if args.scheduler and importlib.util.find_spec("distributed") is None:
+        raise UsageError("--scheduler needs dask distributed: pip install 'trhbench[sweep]'")
+
+
+def run_dir_of(args, default: str = "runs/latest") -> Path:
+    """The run directory, ready for the run: --resume DIR (which --out may only repeat), else --out.
+
+    A new run refuses a directory holding a previous run unless --force; the command's default
+    directory is scratch (it always holds the latest run) and is replaced.
+    """
+    check_execution(args)
+    if args.resume:
+        return _resume_dir(args)
+    out = Path(args.out or default)
+    scratch = out.resolve() == Path(default).resolve()
+    if scratch and execution.previous_run_files(out) and not args.force:
+        print(f"replacing the previous run in {out} (the default directory; --out DIR keeps runs apart)",
+              file=sys.stderr)
+    return execution.claim_run_dir(out, force=args.force or scratch)
+
+
+def _resume_dir(args) -> Path:
+    """--resume DIR checked: a readable run directory that can be written."""
+    run_dir = Path(args.resume)
+    if args.out and Path(args.out).resolve() != run_dir.resolve():
+        raise UsageError(f"--resume {args.resume} writes into that directory; drop --out {args.out}")
+    if getattr(args, "force", False):
+        raise UsageError("--resume keeps the finished cases; --force replaces them: give one of them")
+    if not run_dir.is_dir():
+        raise UsageError(f"--resume {args.resume}: no such run directory")
+    execution.previous_records(run_dir)  # an unreadable results.json is a usage error, before any work
+    execution.check_writable(run_dir, "--resume")
+    return run_dir
+
+
+def command_line() -> list[str] | None:
+    """The command as typed, for the manifest."""
+    return ["bench", *sys.argv[1:]] if sys.argv else None

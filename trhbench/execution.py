@@ -1,0 +1,301 @@
+"""The execution engine of `bench run` and `bench sweep`: cases into a run directory, safely.
+
+Run-directory semantics (docs/results-format.md):
+
+- a new run refuses a directory that holds a previous run (`claim_run_dir`), unless `force`, which
+  removes the old run's outputs first; the command's default directory is scratch and is replaced;
+- finished records are appended to DIR/records.partial.jsonl as they come, so an interrupt
+  (Ctrl-C, SIGTERM: exit 130) or a crash keeps them; `resume` runs only what is missing;
+- `resume` never drops a finished record: those of cases not in this invocation are kept in
+  results.json under `other_records`;
+- results.json is replaced atomically, and once an interrupt is being handled further signals
+  are held off until it is written.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from contextlib import closing, contextmanager
+from pathlib import Path
+
+from trhbench import metrics, results, spec
+from trhbench.runner import Case, case_key, iter_cases, record_key, resolved_settings
+
+JOURNAL = "records.partial.jsonl"  # one finished record per line, removed once results.json is complete
+INTERRUPTED = 130  # exit status after Ctrl-C, as a shell reports SIGINT
+# What a run, its report and its sweep leave in a run directory (`force` removes exactly these).
+RUN_FILES = ("results.json", "results.csv", JOURNAL, "report.md", "plots", "sweep.json", "sweep.md",
+             "sweep_plan.json")
+
+
+class RunDirError(ValueError):
+    """A run directory that cannot be used as asked (exit status 2)."""
+
+
+# --- the run directory ---------------------------------------------------------------------------
+
+
+def previous_run_files(run_dir: Path) -> list[str]:
+    """The outputs of an earlier run found in run_dir."""
+    return [name for name in RUN_FILES if (Path(run_dir) / name).exists()]
+
+
+def claim_run_dir(run_dir: Path, *, force: bool = False, option: str = "--out") -> Path:
+    """Make run_dir ready for a new run: refused if it holds a run (unless `force`: cleared) or cannot be written."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"{option} {run_dir}: exists and is not a directory")
+    found = previous_run_files(run_dir) if run_dir.is_dir() else []
+    if found and not force:
+        raise RunDirError(f"{option} {run_dir}: holds a previous run ({', '.join(found)}); use --resume {run_dir} "
+                          "to finish or extend it, --force to replace it, or another directory")
+    check_writable(run_dir, option)
+    for name in found:
+        _remove(run_dir / name)
+    return run_dir
+
+
+def check_writable(run_dir: Path, option: str = "--out") -> None:
+    """Create run_dir if needed and check a file can be written there (RunDirError otherwise)."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=run_dir):
+            pass
+    except OSError as exc:
+        raise RunDirError(f"{option} {run_dir}: cannot write there: {exc.strerror or exc}") from None
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
+
+
+# --- progress ------------------------------------------------------------------------------------
+
+
+class Progress:
+    """Cases done, failed and an ETA on stderr: a tqdm bar on a terminal, plain lines otherwise."""
+
+    def __init__(self, total: int, done: int = 0, stream=None):
+        self.stream = stream or sys.stderr
+        self.total, self.done, self.failed = total, done, 0
+        self.started, self.fresh = time.monotonic(), 0
+        self.bar = None
+        if self.stream.isatty():
+            try:
+                from tqdm import tqdm
+            except ImportError:  # tqdm is in the `sweep` extra: plain lines without it
+                return
+            self.bar = tqdm(total=total, initial=done, file=self.stream, unit="case", dynamic_ncols=True)
+
+    def update(self, record: dict) -> None:
+        self.done, self.fresh = self.done + 1, self.fresh + 1
+        self.failed += record["status"] in ("failed", "timeout")
+        if self.bar is None:
+            print(f"[{self.done}/{self.total}] {describe(record)} | failed {self.failed}, ETA {self.eta()}",
+                  file=self.stream, flush=True)
+            return
+        if record["status"] != "ok":
+            self.bar.write(describe(record), file=self.stream)
+        self.bar.set_postfix(failed=self.failed, refresh=False)
+        self.bar.update(1)
+
+    def eta(self) -> str:
+        """Remaining time from this session's throughput."""
+        if not self.fresh:
+            return "?"
+        left = (time.monotonic() - self.started) / self.fresh * (self.total - self.done)
+        return f"{left:.0f} s" if left < 120 else f"{left / 60:.1f} min"
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def describe(record: dict) -> str:
+    """One line about a finished case."""
+    wall = (record.get("metrics") or {}).get("wall_s")
+    timing = f" ({wall:.2f} s stepping)" if wall is not None else ""
+    message = f": {record['message'][:100]}" if record["status"] != "ok" else ""
+    settings = ", ".join(f"{k}={v}" for k, v in sorted((record.get("settings") or {}).items()))
+    return f"{record['scenario']} x {record['backend']} [{settings}]: {record['status']}{timing}{message}"
+
+
+# --- previous records ----------------------------------------------------------------------------
+
+
+def previous_records(run_dir: Path) -> list[dict]:
+    """Finished records in a run directory: results.json (records, other_records), then the journal."""
+    run_dir, found = Path(run_dir), []
+    if (run_dir / "results.json").exists():
+        doc = results.read(run_dir)
+        found += doc["records"] + doc.get("other_records", [])
+    if (run_dir / JOURNAL).exists():
+        for line in (run_dir / JOURNAL).read_text(encoding="utf-8", errors="replace").splitlines():
+            try:
+                found.append(json.loads(line))
+            except json.JSONDecodeError:
+                pass  # the line being written when the harness died
+    return [r for r in found if isinstance(r, dict) and results.record_problem(r) is None]
+
+
+def case_keys(cases: list[Case]) -> list[str]:
+    """`case_key` of each case (spec hash, backend, resolved settings)."""
+    scenarios: dict[str, spec.Scenario] = {}
+    out = []
+    for case in cases:
+        scenario = scenarios.setdefault(case.scenario, spec.load(case.scenario))
+        out.append(case_key(scenario.spec_hash, case.backend, resolved_settings(case, scenario)))
+    return out
+
+
+def match_previous(cases: list[Case], previous: list[dict]) -> list[dict | None]:
+    """For each case, a finished record of the same spec, backend and resolved settings, or None.
+
+    A `skipped` record is not reused: the engine may have been installed since.
+    """
+    pool: dict[str, list[dict]] = {}
+    for record in previous:
+        if record.get("status") != "skipped" and record.get("spec_hash"):
+            pool.setdefault(record_key(record), []).append(record)
+    return [pool[key].pop() if pool.get(key) else None for key in case_keys(cases)]
+
+
+def other_records(cases: list[Case], previous: list[dict]) -> list[dict]:
+    """Finished records of cases not in this invocation, one per case key (the latest), kept on resume."""
+    wanted, kept = set(case_keys(cases)), {}
+    for record in previous:
+        if record.get("spec_hash") and record_key(record) not in wanted:
+            kept[record_key(record)] = record
+    return list(kept.values())
+
+
+def unique_cases(cases: list[Case]) -> list[Case]:
+    """The cases with repeats (same spec hash, backend and resolved settings) dropped, order kept."""
+    seen, out = set(), []
+    for case, key in zip(cases, case_keys(cases)):
+        if key not in seen:
+            seen.add(key)
+            out.append(case)
+    return out
+
+
+# --- references ----------------------------------------------------------------------------------
+
+
+def references_for(scenarios: list[spec.Scenario], timeout_s: float = 600.0) -> dict:
+    """The reference of each scenario, keyed by `results.reference_key(id, spec_hash)`: one per (id, spec_hash)."""
+    from trhbench import runner
+
+    guarded = getattr(runner, "reference_for", None)  # isolated, cached, never raising, where the runner has it
+    compute = (lambda s: guarded(s, timeout_s)) if guarded else (lambda s: metrics.reference(s).to_dict())
+    return {results.reference_key(s.id, s.spec_hash): compute(s) for s in scenarios}
+
+
+# --- running -------------------------------------------------------------------------------------
+
+
+def execute(cases: list[Case], run_dir: Path, scenarios: list[spec.Scenario], *, workers: int = 1,
+            scheduler: str | None = None, resume: bool = False, command=None) -> tuple[list[dict], bool]:
+    """Run the cases (those not already finished in run_dir when `resume`) into run_dir/results.json.
+
+    Returns the records in case order and whether the run is complete (False after an interrupt,
+    when results.json holds the cases finished so far).
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    slots, others, old_refs = _reused(cases, run_dir) if resume else ([None] * len(cases), [], {})
+    todo = [i for i, r in enumerate(slots) if r is None]
+    refs = {**old_refs, **references_for(scenarios, max((c.timeout_s for c in cases), default=600.0))}
+    bar, complete = Progress(len(cases), len(cases) - len(todo)), False
+    # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
+    results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
+    with held_signals() as gate, open(run_dir / JOURNAL, "a", encoding="utf-8") as journal:
+        try:
+            gate.open()
+            complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler)
+            gate.close()
+        except KeyboardInterrupt:  # the handler closed the gate: no second one can cut what follows
+            print("\ninterrupted: keeping the finished cases", file=sys.stderr)
+        bar.close()
+        records = [r for r in slots if r is not None]
+        extra = {"cases_total": len(cases), "cases_done": len(records), "complete": complete,
+                 "workers": None if scheduler else workers, "scheduler": scheduler}
+        results.write(run_dir, records, refs, command=command, extra_manifest=extra, other_records=others)
+    if complete:
+        (run_dir / JOURNAL).unlink(missing_ok=True)
+    return records, complete
+
+
+def _reused(cases: list[Case], run_dir: Path) -> tuple[list, list[dict], dict]:
+    """Per case its finished record in run_dir or None, the other finished records, and their references."""
+    previous = previous_records(run_dir)
+    slots = match_previous(cases, previous)
+    others = other_records(cases, previous)
+    reused = sum(r is not None for r in slots)
+    note = f"; {len(others)} other finished case(s) there are kept in results.json (other_records)" if others else ""
+    print(f"resume: {reused} of {len(cases)} cases already in {run_dir}{note}", file=sys.stderr)
+    return slots, others, _old_references(run_dir, others)
+
+
+def _old_references(run_dir: Path, others: list[dict]) -> dict:
+    """The references results.json holds for the kept records' scenarios."""
+    if not (run_dir / "results.json").exists():
+        return {}
+    refs = results.read(run_dir).get("references", {})
+    keys = {results.reference_key(r["scenario"], r["spec_hash"]) for r in others}
+    return {k: v for k, v in refs.items() if k in keys}
+
+
+def _run_into(slots, todo, cases, journal, bar, workers, scheduler) -> bool:
+    """Fill slots[todo] as cases finish, appending each record to the journal; True when all finished."""
+    with closing(iter_cases([cases[i] for i in todo], workers, scheduler)) as finished:
+        for j, record in finished:
+            slots[todo[j]] = record
+            journal.write(results.dumps(record) + "\n")
+            journal.flush()
+            bar.update(record)
+    return True
+
+
+class Gate:
+    """When a signal stops the run: before `open` and while open it raises KeyboardInterrupt (once);
+    after `close` (or that one interrupt) signals are held off, so nothing cuts the final write."""
+
+    def __init__(self):
+        self.state = "before"
+
+    def open(self) -> None:
+        self.state = "open"
+
+    def close(self) -> None:
+        self.state = "closed"
+
+    def handler(self, signum, frame) -> None:
+        if self.state == "closed":
+            print("still writing results.json; one moment", file=sys.stderr)
+            return
+        self.state = "closed" if self.state == "open" else self.state
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def held_signals():
+    """SIGINT and SIGTERM (batch schedulers, `kill`) stop a run the way Ctrl-C does, as the yielded Gate says."""
+    gate = Gate()
+    if threading.current_thread() is not threading.main_thread():
+        yield gate
+        return
+    previous = {sig: signal.signal(sig, gate.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield gate
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
