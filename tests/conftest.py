@@ -76,3 +76,14 @@ def reference_cache(tmp_path_factory):
         os.environ.pop("TRHBENCH_CACHE", None)
     else:
         os.environ["TRHBENCH_CACHE"] = old
+
+
+def observed(frame: dict):
+    """A Trace frame as an Observation of numpy arrays (what the engine reported at that time)."""
+    import numpy as np
+
+    from trhbench.backends.base import Observation
+
+    arr = lambda key: None if frame.get(key) is None else np.asarray(frame[key], float)
+    return Observation(arr("s_m"), arr("x_m"), arr("z_m"), frame["tip_angle_rad"], arr("contact_force_n"),
+                       arr("curvature_s_m"), arr("curvature_1pm"))
