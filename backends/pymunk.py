@@ -25,8 +25,8 @@ import math
 
 import numpy as np
 
-from trhbench import model, units
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench import model, physics, units
+from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Integer, Quantity
 
 FINGER, OBSTACLE = 1, 2  # collision types
@@ -248,6 +248,10 @@ class PymunkChain(Backend):
     """Planar rigid-link chain in pymunk: rotary springs EI/l, capsule links, box obstacles."""
 
     requires = ("pymunk",)
+    quasi_static, models_out_of_plane_gravity = False, False
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_friction = reports_contact_force = True
+    why_not = {"models_out_of_plane_gravity": "pymunk is 2-D: gravity along y would bend the finger out of the x–z plane"}
     settings_schema = {
         "n_links": Integer(20, "joints (= moving links) along the finger", ge=2),
         "dt": Quantity(2e-3, "time step", units.TIME, gt=0),
@@ -273,8 +277,6 @@ class PymunkChain(Backend):
 
         self._pm = pymunk
         st, sc = self.settings, self.scenario
-        if abs(sc.environment.gravity[1]) > 1e-12:
-            raise Unsupported("gravity along y bends the finger out of the x–z plane; pymunk is 2-D")
         self.u = Units(st["length_unit"], st["mass_unit"], st["time_unit"])
         self.n, self.link, self.dt_s = st["n_links"], sc.finger.length / st["n_links"], st["dt"]
         self.actuation = model.Actuation(sc)
@@ -300,9 +302,8 @@ class PymunkChain(Backend):
     def _chain(self) -> list:
         """Bodies, capsule shapes, pivots and rotary springs from the clamp to the tip."""
         pm, u, f = self._pm, self.u, self.scenario.finger
-        self.lengths = np.full(self.n, self.link)
-        self.lengths[-1] = self.link / 2  # the tip half link
-        self.starts = (np.arange(self.n) + 0.5) * self.link  # joint arclengths s_j [m]
+        chain = physics.staggered_chain(f.length, self.n)
+        self.lengths, self.starts = chain.lengths, chain.joints  # links (the tip's a half link), joint arclengths [m]
         k = f.bending_stiffness / self.link / u.torque
         bodies, parent = [], self.space.static_body
         self._clamp_shape(parent)
@@ -342,18 +343,12 @@ class PymunkChain(Backend):
 
     def _obstacles(self) -> None:
         """Each box overlapping the finger's width as its static x–z rectangle."""
-        u, half_w = self.u, self.scenario.finger.width / 2
-        skipped = 0
-        for ob in self.scenario.obstacles:
-            (px, py, pz), (sx, sy, sz) = ob.position, ob.size
-            if not (py - sy / 2 < half_w and py + sy / 2 > -half_w):
-                skipped += 1  # outside the finger's width: never touched by planar motion
-                continue
-            corners = [((px + dx * sx / 2) / u.L, (pz + dz * sz / 2) / u.L)
-                       for dx, dz in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-            box = self._pm.Poly(self.space.static_body, corners)
+        u, boxes = self.u, physics.in_plane_boxes(self.scenario)
+        skipped = len(self.scenario.obstacles) - len(boxes)  # outside the finger's width: never touched in plane
+        for b in boxes:
+            box = self._pm.Poly(self.space.static_body, [(x / u.L, z / u.L) for x, z in b.corners()])
             # Chipmunk multiplies the two shapes' friction; the finger's is 1
-            box.collision_type, box.friction, box.elasticity = OBSTACLE, ob.friction, 0.0
+            box.collision_type, box.friction, box.elasticity = OBSTACLE, b.friction, 0.0
             self.space.add(box)
         if skipped:
             self.notes.append(f"{skipped} obstacle(s) outside the finger's width ignored (never touched in plane)")
@@ -361,7 +356,7 @@ class PymunkChain(Backend):
     def _loads_setup(self) -> None:
         """Gravity and buoyancy; with a dense medium, per-link weight forces and the drag factor."""
         sc, u = self.scenario, self.u
-        weight = model.net_weight_per_length(sc)
+        weight = physics.net_weight_per_length(sc)
         self.fluid = sc.fluid_loads_matter
         if not self.fluid:
             g = weight / sc.finger.mass_per_length  # weight minus buoyancy per mass: exact for uniform links
@@ -369,8 +364,7 @@ class PymunkChain(Backend):
             self.notes.append("air: drag and added mass below 1 % of the finger's loads, left out")
             return
         self.weight = np.array([weight[0], weight[2]])[None, :] * self.lengths[:, None] / u.force
-        env = sc.environment
-        self.drag_k = 0.5 * env.drag_coefficient * env.fluid_density * sc.finger.width  # [kg/m^2]
+        self.drag_k = physics.drag_factor(sc)  # [kg/m^2]
         self.notes.append("weight minus buoyancy and quadratic normal drag (3-point Gauss per link) as "
                           "per-link forces; added mass normal to the strip, implicit in joint space")
 
@@ -381,7 +375,7 @@ class PymunkChain(Backend):
         damping = np.full(self.n, f.bending_viscosity / self.link / (u.torque * u.T))
         added = None
         if self.fluid:
-            ma = model.added_mass_per_length(self.scenario) * self.lengths / u.M
+            ma = physics.added_mass_per_length(self.scenario) * self.lengths / u.M
             added = (ma, ma * (self.lengths / u.L) ** 2 / 12)  # normal translation, rotation about the centre
         st = self.settings
         bias = 1 - math.exp(-self.dt_s / st["correction_time"])
