@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trhbench import model, units
+from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Integer, Quantity
 
@@ -46,6 +46,9 @@ class PyElasticaRod(Backend):
     """Cosserat rod in PyElastica: box section, clamp, tip couple, penalty box contact, fluid loads."""
 
     requires = ("elastica",)
+    quasi_static = False
+    models_drag = models_added_mass = models_buoyancy = models_out_of_plane_gravity = True
+    models_obstacles = models_friction = reports_contact_force = True
     settings_schema = {
         "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4),
         "dt": Quantity(None, "time step of PositionVerlet; default cfl times the explicit limit", units.TIME, gt=0),
@@ -169,10 +172,12 @@ class FingerLoads:
         self.fluid = sc.fluid_loads_matter
         if not self.fluid:
             self.notes.append("air: drag and added mass below 1 % of the finger's loads, left out")
-        if abs(sc.environment.gravity[1]) > 1e-12:
+        if physics.has_out_of_plane_gravity(sc):
             self.notes.append("gravity's y component acts on the rod but the planar references ignore it")
-        self.boxes = self._boxes()
-        if self.boxes.size:
+        self.boxes = physics.in_plane_boxes(sc)
+        if len(self.boxes) < len(sc.obstacles):
+            self.notes.append("obstacles outside the finger's width ignored (never touched in plane)")
+        if self.boxes:
             self.notes.append("box contact: penalty on the rod's nodes as spheres of radius h/2 "
                               f"(k = {st['contact_stiffness']:g} N/m), Coulomb friction regularised by tanh")
         if self.fluid:
@@ -180,28 +185,17 @@ class FingerLoads:
                               "of each normal velocity change (implicit, exact per node)")
         self.contact_force_sum, self.contact_time = np.zeros(3), 0.0
 
-    def _boxes(self):
-        """Obstacles overlapping the finger's width as (centre x, z, half size x, z, friction), shape (k, 5)."""
-        half_w, out = self.scenario.finger.width / 2, []
-        for ob in self.scenario.obstacles:
-            (px, py, pz), (sx, sy, sz) = ob.position, ob.size
-            if py - sy / 2 < half_w and py + sy / 2 > -half_w:
-                out.append((px, pz, sx / 2, sz / 2, ob.friction))
-        if len(out) < len(self.scenario.obstacles):
-            self.notes.append("obstacles outside the finger's width ignored (never touched in plane)")
-        return np.array(out).reshape(-1, 5)
-
     def finalize(self, rod) -> None:
         """Per-node constants from the built rod (copies: PyElastica moves its arrays at finalize)."""
         sc, st = self.scenario, self.settings
         lengths = np.full(self.n + 1, self.dl)
         lengths[[0, -1]] = self.dl / 2
         self.node_len = lengths
-        self.weight = np.outer(model.net_weight_per_length(sc), lengths)  # (3, n + 1) [N]
+        self.weight = np.outer(physics.net_weight_per_length(sc), lengths)  # (3, n + 1) [N]
         self.voronoi = rod.rest_voronoi_lengths.copy()
         m_node = rod.mass.copy()
         self.c_contact = 2 * st["contact_damping_ratio"] * np.sqrt(st["contact_stiffness"] * m_node)
-        ma = model.added_mass_per_length(sc) if self.fluid else 0.0
+        ma = physics.added_mass_per_length(sc) if self.fluid else 0.0
         self.added_ratio = ma / (sc.finger.mass_per_length + ma)  # share of a normal impulse the fluid takes
         self.kv = self._kelvin_voigt(rod)
         self.v_before = np.zeros_like(rod.velocity_collection)
@@ -244,7 +238,7 @@ class FingerLoads:
         force += self.weight
         if self.fluid:
             force += self._drag(rod, vel)
-        if self.boxes.size:
+        if self.boxes:
             contact = self._contact(pos, vel)
             force += contact
             self.contact_now = -contact.sum(axis=1)
@@ -267,7 +261,7 @@ class FingerLoads:
         """Quadratic drag from the velocity normal to the strip's face at each node [N], (3, n + 1)."""
         normal = self._node_normals(rod)
         vn = np.einsum("ij,ij->j", vel, normal)
-        return normal * (model.drag_per_length(self.scenario, vn) * self.node_len)
+        return normal * (physics.drag_per_length(self.scenario, vn) * self.node_len)
 
     def _contact(self, pos, vel) -> np.ndarray:
         """Penalty contact of the rod as a capsule (radius h/2) with the boxes in x–z [N], (3, n + 1).
@@ -280,23 +274,23 @@ class FingerLoads:
         radius = self.scenario.finger.thickness / 2
         out = np.zeros_like(pos)
         x, z = pos[0], pos[2]
-        for cx, cz, hx, hz, mu in self.boxes:
-            dist, nx, nz = _box_sdf(x - cx, z - cz, hx, hz)
+        for box in self.boxes:
+            dist, nx, nz = box.signed_distance(x, z)
             touching = dist < radius
             if touching.any():
-                f = self._penalty(radius - dist, nx, nz, vel[0], vel[2], mu, self.c_contact) * touching
+                f = self._penalty(radius - dist, nx, nz, vel[0], vel[2], box.friction, self.c_contact) * touching
                 out[0] += f[0]
                 out[2] += f[1]
             if dist.min() < radius + 1.5 * self.dl:  # else no corner can reach an element's axis
-                self._corner_contacts(out, x, z, vel, (cx, cz, hx, hz, mu), radius)
+                self._corner_contacts(out, x, z, vel, box, radius)
         return out
 
     def _corner_contacts(self, out, x, z, vel, box, radius) -> None:
         """Box corners touching an element's axis between its nodes (0 < t < 1), into `out`."""
-        cx, cz, hx, hz, mu = box
+        mu = box.friction
         ex, ez = np.diff(x), np.diff(z)
         length2 = ex * ex + ez * ez
-        for kx, kz in ((cx - hx, cz - hz), (cx + hx, cz - hz), (cx + hx, cz + hz), (cx - hx, cz + hz)):
+        for kx, kz in box.corners():
             t = ((kx - x[:-1]) * ex + (kz - z[:-1]) * ez) / length2
             qx, qz = x[:-1] + t * ex - kx, z[:-1] + t * ez - kz
             dist = np.hypot(qx, qz)
@@ -345,22 +339,6 @@ class FingerLoads:
         if self.contact_time <= 0:
             return np.zeros(3)
         return self.contact_force_sum / self.contact_time
-
-
-def _box_sdf(dx, dz, hx, hz):
-    """Signed distance of points (offsets dx, dz from a rectangle's centre) to the rectangle of half
-    sizes hx, hz [m], and the outward unit normal of the nearest surface point."""
-    qx, qz = np.abs(dx) - hx, np.abs(dz) - hz
-    ox, oz = np.maximum(qx, 0.0), np.maximum(qz, 0.0)
-    outside = np.hypot(ox, oz)
-    inside = np.minimum(np.maximum(qx, qz), 0.0)
-    dist = outside + inside
-    sx, sz = np.sign(dx) + (dx == 0), np.sign(dz) + (dz == 0)
-    safe = np.maximum(outside, 1e-15)
-    face_x = qx >= qz
-    nx = np.where(outside > 0, sx * ox / safe, np.where(face_x, sx, 0.0))
-    nz = np.where(outside > 0, sz * oz / safe, np.where(face_x, 0.0, sz))
-    return dist, nx, nz
 
 
 def _elastica_classes(ea):
