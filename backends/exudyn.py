@@ -370,6 +370,11 @@ class ExudynBeam(Backend):
             return np.zeros(3)
         return -np.array([forces[self.ix].sum(), 0.0, forces[self.iy].sum()])
 
+    @property
+    def node_angles_rad(self) -> np.ndarray:
+        """Tangent angle of every node now [rad], positive toward -z like tip_angle_rad, shape (n_nodes,)."""
+        return -self._angles(self._coordinates())
+
     def close(self) -> None:
         if getattr(self, "solver", None) is not None:
             self.solver.FinalizeSolver(self.mbs, self.sim)

@@ -1,6 +1,7 @@
-"""ExudynBeam against independent values: the circular arc of a uniform moment, a propped cantilever's
-prop force 3 w L / 8, the grasp_cube elastica contact force, a small-deflection cantilever in water
-(buoyancy), and the presence of drag and added mass. No renderer is ever started."""
+"""ExudynBeam against independent values: the arc's curvature profile, the grasp_cube elastica
+contact force, a small-deflection cantilever in water (buoyancy), and the presence of drag and added
+mass. The arc's tip, the propped cantilever and an unshipped spec are in test_physics_contract.py.
+No renderer is ever started."""
 from __future__ import annotations
 
 import tomllib
@@ -10,10 +11,10 @@ import pytest
 
 pytest.importorskip("exudyn")
 
+from conftest import observed  # noqa: E402
 from trhbench import model, spec  # noqa: E402
-from trhbench.backends import registry  # noqa: E402
 from trhbench.backends.base import Unsupported  # noqa: E402
-from trhbench.fields import Problems  # noqa: E402
+from trhbench.simulate import Session, output_times, simulate  # noqa: E402
 
 NAME = "exudyn_beam"
 
@@ -23,18 +24,10 @@ def scenario(text: str):
     return spec.from_dict(tomllib.loads(text))
 
 
-def run(sc, keep_open=False, **settings):
-    """Build, advance to the end at the output interval, return (backend, last Observation)."""
-    parsed = registry.check_settings(NAME, settings, Problems("test"))
-    backend = registry.load_class(NAME)(sc, parsed)
-    backend.build()
-    n = int(round(sc.simulation.duration / sc.simulation.output_interval))
-    for t in np.arange(1, n + 1) * sc.simulation.output_interval:
-        backend.advance(float(t))
-    obs = backend.observe()
-    if not keep_open:
-        backend.close()
-    return backend, obs
+def run(sc, **settings):
+    """The case's trace and its last observation."""
+    trace = simulate(sc, NAME, settings)
+    return trace, observed(trace.final)
 
 
 ARC = """
@@ -50,51 +43,15 @@ output_interval = "50 ms"
 """
 
 
-@pytest.mark.parametrize("element, solver, tol", [("ancf", "static", 1e-4), ("beam2d", "static", 1e-4),
-                                                  ("ancf", "dynamic", 5e-3)])
-def test_uniform_moment_is_a_circular_arc(element, solver, tol):
-    sc = scenario(ARC)
-    _, obs = run(sc, element=element, solver=solver, n_elements=16)
-    kappa = 12e-3 / sc.finger.bending_stiffness  # closed form kappa = M / EI, 1.11 rad over the finger
-    theta = model.uniform_moment_tip_angle(sc, 1.0)
-    assert theta == pytest.approx(kappa * sc.finger.length, rel=1e-9)
-    assert obs.tip_angle_rad == pytest.approx(theta, rel=tol)
-    # linear beam2d elements keep their chord at the element length: positions converge as 1/n^2
-    position_tol = max(tol, 1e-3) * sc.finger.length
-    assert obs.x_m[-1] == pytest.approx(np.sin(theta) / kappa, abs=position_tol)
-    assert obs.z_m[-1] == pytest.approx(-(1 - np.cos(theta)) / kappa, abs=position_tol)
-
-
 @pytest.mark.parametrize("element", ["ancf", "beam2d"])
 def test_arc_curvature_profile_is_m_over_ei(element):
     sc = scenario(ARC)
-    backend, obs = run(sc, keep_open=True, element=element, solver="static", n_elements=8)
-    angles = -backend._angles(backend._coordinates())  # node tangent angles, toward -z positive
+    with Session(sc, NAME, {"element": element, "solver": "static", "n_elements": 8}) as session:
+        for t in output_times(sc):
+            session.step_to(t, observe=False)
+        angles, s_m = session.backend.node_angles_rad, session.backend.observe().s_m
     kappa = 12e-3 / sc.finger.bending_stiffness
-    np.testing.assert_allclose(np.diff(angles) / np.diff(obs.s_m), kappa, rtol=1e-4)
-
-
-PROPPED = """
-id = "prop-v1"
-[actuator]
-model = "constant_moment"
-moment = "0 N*m"
-[[obstacles]]
-size = ["20 mm", "40 mm", "20 mm"]
-position = ["107 mm", "0 mm", "-13 mm"]
-[simulation]
-duration = "0.02 s"
-output_interval = "10 ms"
-"""
-
-
-def test_propped_cantilever_prop_force():
-    """Straight finger sagging onto a box under its tip: small-deflection prop reaction 3 w L / 8."""
-    sc = scenario(PROPPED)  # box top at z = -3 mm = -h/2: the rounded tip rests on it at rest
-    _, obs = run(sc, solver="static", n_elements=16)
-    w = -model.net_weight_per_length(sc)[2]
-    expected = 3 * w * sc.finger.length / 8
-    np.testing.assert_allclose(obs.contact_force_n, [0.0, 0.0, -expected], atol=0.01 * expected)
+    np.testing.assert_allclose(np.diff(angles) / np.diff(s_m), kappa, rtol=1e-4)
 
 
 def test_grasp_cube_force_matches_the_elastica_contact():
@@ -168,8 +125,8 @@ def test_drag_and_added_mass_slow_the_motion_in_water():
 
 
 def test_water_notes_name_every_fluid_load():
-    backend, _ = run(scenario(WATER.format(extra="")), n_elements=4, dt=2e-3)
-    notes = " ".join(backend.notes)
+    trace, _ = run(scenario(WATER.format(extra="")), n_elements=4, dt=2e-3)
+    notes = " ".join(trace.notes)
     assert "drag" in notes and "added mass" in notes
 
 
@@ -197,17 +154,6 @@ position = ["40 mm", "100 mm", "-40 mm"]
 duration = "0.2 s"
 output_interval = "20 ms"
 """
-
-
-@pytest.mark.parametrize("element", ["beam2d", "ancf"])
-def test_unshipped_spec_gives_finite_output(element):
-    sc = scenario(ODD)
-    settings = dict(registry.load_class(NAME).quick_settings, element=element)
-    _, obs = run(sc, **settings)
-    assert obs.tip_angle_rad < 0  # the extensor curls toward +z
-    for values in (obs.s_m, obs.x_m, obs.z_m, obs.contact_force_n):
-        assert np.all(np.isfinite(values))
-    assert obs.contact_force_n.shape == (3,)
 
 
 def test_unsupported_physics_is_reported():
