@@ -1,15 +1,15 @@
-"""CalculiX backend against independent values: the circular arc of a constant moment, the plate
-bounds of a solid with nu > 0, and the prop reaction 3 w L / 8 of a finger resting on a box."""
-import math
+"""CalculiX backend against independent values: the plate bounds of a solid with nu > 0, and the
+exported decks. The arc (nu = 0), the propped cantilever and an unshipped spec are in
+test_physics_contract.py."""
 import shutil
 import tomllib
 
 import numpy as np
 import pytest
 
+from conftest import observed
 from trhbench import abaqus, spec
-from trhbench.backends import registry
-from trhbench.fields import Problems
+from trhbench.simulate import simulate
 
 pytestmark = pytest.mark.skipif(shutil.which("ccx") is None, reason="ccx (calculix-ccx) not installed")
 COARSE = {"elements_length": 20, "elements_width": 2, "elements_thickness": 2, "solve_times": 1}
@@ -31,25 +31,8 @@ duration = "1 s"
 
 
 def _solve(sc, **settings):
-    parsed = registry.check_settings("calculix", {**COARSE, **settings}, Problems("test"))
-    backend = registry.load_class("calculix")(sc, parsed)
-    backend.build()
-    try:
-        backend.advance(sc.simulation.duration)
-        return backend.observe()
-    finally:
-        backend.close()
-
-
-def test_constant_moment_gives_the_circular_arc():
-    sc = _scenario("")  # nu = 0: a solid in pure bending is exactly the beam, kappa = M / EI
-    obs = _solve(sc)
-    f = sc.finger
-    theta = f.length * 0.015 / f.bending_stiffness  # 1.39 rad
-    assert obs.tip_angle_rad == pytest.approx(theta, rel=0.01)
-    radius = f.length / theta
-    tip = np.array([radius * math.sin(theta), -radius * (1 - math.cos(theta))])
-    assert np.hypot(obs.x_m[-1] - tip[0], obs.z_m[-1] - tip[1]) < 0.01 * f.length
+    """The observation at the end of the scenario (one solve: ccx runs the whole load path)."""
+    return observed(simulate(sc, "calculix", {**COARSE, **settings}, times=[sc.simulation.duration]).final)
 
 
 def test_poisson_solid_lies_between_beam_and_plate_stiffness():
@@ -57,21 +40,6 @@ def test_poisson_solid_lies_between_beam_and_plate_stiffness():
     theta = _solve(sc).tip_angle_rad
     beam = sc.finger.length * 0.015 / sc.finger.bending_stiffness
     assert beam * (1 - 0.45**2) < theta < beam  # plate stiffness EI / (1 - nu^2) is the stiff bound
-
-
-@pytest.mark.parametrize("tip", abaqus.TIPS)
-def test_finger_resting_on_a_box_carries_three_eighths_of_its_weight(tip):
-    box = """[[obstacles]]
-size = ["20 mm", "40 mm", "20 mm"]
-position = ["109 mm", "0 mm", "-13 mm"]"""  # top face at z = -h/2 under the last 1 mm of the finger
-    sc = _scenario(box, moment="0 mN*m", gravity="[0, 0, -9.81]")
-    force = _solve(sc, tip=tip).contact_force_n
-    weight = sc.finger.mass_per_length * 9.81 * sc.finger.length
-    # propped cantilever: R = 3 w L / 8 at the tip, w (6 L^2 - 4 L a + a^2) / (8 a) at a = L - 1 mm
-    a, length = sc.finger.length - 0.001, sc.finger.length
-    upper = weight / length * (6 * length**2 - 4 * length * a + a**2) / (8 * a)
-    assert 0.97 * 3 * weight / 8 < -force[2] < 1.03 * upper
-    assert abs(force[0]) < 0.05 * abs(force[2])
 
 
 def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
