@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from trhbench import model, units
+from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.fields import Choice, Integer, Quantity
 
@@ -27,6 +27,10 @@ class ExudynBeam(Backend):
     """Clamped 2-D beam (Exudyn ObjectBeamGeometricallyExact2D or ObjectANCFCable2D)."""
 
     requires = ("exudyn",)
+    quasi_static, models_out_of_plane_gravity = False, False  # solver = "static" notes its own omissions
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_friction = reports_contact_force = True
+    why_not = {"models_out_of_plane_gravity": "a 2-D beam in the x–z plane cannot bend sideways"}
     settings_schema = {
         "element": Choice("ancf", "ancf: ObjectANCFCable2D (Euler–Bernoulli, cubic, like the elastica "
                           "reference); beam2d: ObjectBeamGeometricallyExact2D (linear, with the strip's "
@@ -79,9 +83,7 @@ class ExudynBeam(Backend):
 
     def _check_supported(self) -> None:
         sc = self.scenario
-        if abs(sc.environment.gravity[1]) > 1e-12:
-            raise Unsupported("a 2-D beam in the x–z plane cannot take gravity along y (sideways bending)")
-        if self.settings["solver"] == "static" and any(ob.friction > 0 for ob in sc.obstacles):
+        if self.settings["solver"] == "static" and any(b.friction > 0 for b in physics.in_plane_boxes(sc)):
             raise Unsupported("solver = 'static' has no Coulomb friction (GeneralContact regularises it by "
                               "velocity); use solver = 'dynamic'")
 
@@ -129,7 +131,7 @@ class ExudynBeam(Backend):
         """Weight minus buoyancy as a mass-proportional load (an effective gravity w / mu)."""
         from exudyn.itemInterface import LoadMassProportional, MarkerBodyMass
 
-        w = model.net_weight_per_length(self.scenario)
+        w = physics.net_weight_per_length(self.scenario)
         if not np.any(w):
             return
         g_eff = [w[0] / self.scenario.finger.mass_per_length, w[2] / self.scenario.finger.mass_per_length, 0.0]
@@ -165,7 +167,7 @@ class ExudynBeam(Backend):
         from exudyn.itemInterface import MarkerBodyRigid, MarkerNodePosition, MarkerNodeRigid, ObjectGround
 
         self.contact = None
-        boxes = [ob for ob in self.scenario.obstacles if _overlaps_width(ob, self.scenario.finger)]
+        boxes = physics.in_plane_boxes(self.scenario)
         if len(boxes) < len(self.scenario.obstacles):
             self.notes.append("obstacles beside the finger's width (in y) cannot touch it and are left out")
         if not boxes:
@@ -184,7 +186,7 @@ class ExudynBeam(Backend):
         for node in self.nodes[1:]:
             gc.AddSphereWithMarker(self.mbs.AddMarker(marker(nodeNumber=node)), radius=f.thickness / 2,
                                    contactStiffness=k, contactDamping=0.0, frictionMaterialIndex=0)
-        self.box_extents = [_box_rectangle(ob) for ob in boxes]
+        self.box_extents = [_box_rectangle(b) for b in boxes]
         lo, hi = _search_box(boxes, f.length)
         gc.SetSearchTreeBox(pMin=lo, pMax=hi)
         gc.SetSearchTreeCellSize(numberOfCells=[16, 16, 1])
@@ -397,7 +399,7 @@ class FluidLoads:
         self.ref[0::self.per_node] = s
         if ancf:
             self.ref[2::4] = 1.0
-        self.added = model.added_mass_per_length(scenario) * share  # (kg) per node
+        self.added = physics.added_mass_per_length(scenario) * share  # (kg) per node
 
     def _normals(self, q) -> np.ndarray:
         """Unit normals of the nodes, shape (n_nodes, 2)."""
@@ -414,7 +416,7 @@ class FluidLoads:
         n = self._normals(q)
         q_t = np.asarray(q_t)
         v = np.column_stack([q_t[0::self.per_node], q_t[1::self.per_node]])
-        drag = model.drag_per_length(self.scenario, np.einsum("ij,ij->i", v, n)) * self.share
+        drag = physics.drag_per_length(self.scenario, np.einsum("ij,ij->i", v, n)) * self.share
         out = np.zeros(self.size)
         out[0::self.per_node], out[1::self.per_node] = drag * n[:, 0], drag * n[:, 1]
         return out
@@ -422,14 +424,13 @@ class FluidLoads:
     def jacobian(self, mbs, t, item, q, q_t, f_q, f_v):
         """Newton Jacobian of the object's LHS (minus the drag): -f_v d(drag)/d(q_t), shape (size, size).
 
-        d(drag)/d(v) = -C |v_n| n n^T per node with C = rho C_D b l_i; the slower change of the normals
-        with q is left out (it only affects the Newton rate, not the residual).
+        d(drag)/d(v) = -2 k |v_n| l_i n n^T per node (k = 1/2 C_D rho b, physics.drag_factor); the slower
+        change of the normals with q is left out (it only affects the Newton rate, not the residual).
         """
         n = self._normals(q)
         q_t = np.asarray(q_t)
         v_n = q_t[0::self.per_node] * n[:, 0] + q_t[1::self.per_node] * n[:, 1]
-        env, f = self.scenario.environment, self.scenario.finger
-        slope = env.drag_coefficient * env.fluid_density * f.width * np.abs(v_n) * self.share
+        slope = 2 * physics.drag_factor(self.scenario) * np.abs(v_n) * self.share
         return self._node_blocks(f_v * slope, n)
 
     def _node_blocks(self, weight, n) -> np.ndarray:
@@ -456,21 +457,14 @@ def _shear_stiffness(finger) -> float:
     return 5 / 6 * finger.youngs_modulus / (2 * (1 + finger.poisson_ratio)) * finger.area
 
 
-def _overlaps_width(ob, finger) -> bool:
-    """True when the box's y extent overlaps the finger's width (otherwise they never touch)."""
-    py, sy = ob.position[1], ob.size[1]
-    return py - sy / 2 < finger.width / 2 and py + sy / 2 > -finger.width / 2
+def _box_rectangle(box):
+    """A physics.Box's section in the x–z plane as (lower corner, upper corner), each shape (2,) [m]."""
+    return np.array([box.x_lo, box.z_lo]), np.array([box.x_hi, box.z_hi])
 
 
-def _box_rectangle(ob):
-    """The box's section in the x–z plane as (lower corner, upper corner), each shape (2,) [m]."""
-    (px, _, pz), (sx, _, sz) = ob.position, ob.size
-    return np.array([px - sx / 2, pz - sz / 2]), np.array([px + sx / 2, pz + sz / 2])
-
-
-def _box_mesh(ob):
+def _box_mesh(box):
     """The box as 12 outward-facing triangles in Exudyn's frame (X, Y) = world (x, z); Z spans +-1 m."""
-    lo, hi = (np.append(corner, z) for corner, z in zip(_box_rectangle(ob), (-1.0, 1.0)))
+    lo, hi = (np.append(corner, z) for corner, z in zip(_box_rectangle(box), (-1.0, 1.0)))
     corners = np.array([[(hi if (k >> d) & 1 else lo)[d] for d in range(3)] for k in range(8)])
     quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
     triangles = [t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]
@@ -488,9 +482,8 @@ def _friction_pairings(boxes) -> np.ndarray:
 def _search_box(boxes, length: float):
     """Search-tree bounds covering the finger's reach (a disc of radius L) and the boxes [m]."""
     lo, hi = np.array([-length, -length, -1.0]), np.array([length, length, 1.0])
-    for ob in boxes:
-        (px, _, pz), (sx, _, sz) = ob.position, ob.size
-        lo[:2] = np.minimum(lo[:2], [px - sx / 2, pz - sz / 2])
-        hi[:2] = np.maximum(hi[:2], [px + sx / 2, pz + sz / 2])
+    for box in boxes:
+        lo[:2] = np.minimum(lo[:2], [box.x_lo, box.z_lo])
+        hi[:2] = np.maximum(hi[:2], [box.x_hi, box.z_hi])
     margin = 0.1 * length
     return list(lo - margin), list(hi + margin)
