@@ -30,6 +30,9 @@ class CalculixSolid(Backend):
     """3-D solid finger in CalculiX: one static step per solve time, the moment iterated on theta."""
 
     requires = ()  # an executable, not a Python package: see missing()
+    quasi_static, models_drag, models_added_mass = True, False, False  # static steps: no inertia
+    models_buoyancy = models_obstacles = models_friction = models_out_of_plane_gravity = True
+    reports_contact_force = True
     settings_schema = {
         "element": Choice("C3D8I", "hex element: C3D8I (incompatible modes) or C3D20R", abaqus.ELEMENTS),
         "elements_length": Integer(40, "elements along the length", ge=2),
