@@ -77,6 +77,12 @@ def scenario_order(doc: dict) -> list[str]:
                               for r in doc["records"]))
 
 
+def scenario_label(doc: dict, record: dict) -> str:
+    """The label (`scenario_order`) a record is shown under."""
+    labels = scenario_order(doc)
+    return record["scenario"] if record["scenario"] in labels else f"{record['scenario']}@{record.get('spec_hash')}"
+
+
 def records_of(doc: dict, scenario: str) -> list[dict]:
     """The records of one scenario label (an id, or `id@spec_hash`), in run order."""
     sid, _, spec_hash = scenario.partition("@")
@@ -236,7 +242,7 @@ def error_rtf_figure(doc: dict, colors: dict):
     scenarios = scenario_order(doc)
     points = [p for p in (_error_rtf_point(r) for r in doc["records"]) if p]
     for r, rtf, err in points:
-        marker = MARKERS[scenarios.index(r["scenario"]) % len(MARKERS)]
+        marker = MARKERS[scenarios.index(scenario_label(doc, r)) % len(MARKERS)]
         ax.plot(rtf, err, marker=marker, ms=8, ls="none", color=colors[r["backend"]],
                 markeredgecolor="black", markeredgewidth=0.5)
     ax.axvline(1.0, color="#888888", ls=":", lw=1)
