@@ -137,9 +137,12 @@ TOLERANCES = {
     },
     "pybullet_fem": {
         "arc": [],  # linear tets lock in bending: test_pybullet checks the arc and its refinement
+        # the support's top one collision margin (h / 20) under the finger; measured -5 % under the tip
+        # couple (FEM shear and locking), +5 % under the weight (Bullet's equal node masses)
         "propped": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.1, tangential=1e-3,
-                         tip_held=1e-5, scenario=dict(moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
-                                                      box=(("2.5 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13.3 mm"))))],
+                         tip_held=1e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
+                                                      box=(("2.5 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13.3 mm"))))
+                    for load in ("moment", "weight")],
         "unshipped": dict(quick=True, unsupported="drag and added mass"),
     },
     "taichi_mpm": {
@@ -151,7 +154,7 @@ TOLERANCES = {
                          scenario=dict(finger=dict(length=0.06, thickness=0.006), zeta=0.5, duration=0.25,
                                        interval=0.01, moment=(sink_moment(0.003), 0.05),
                                        box=(("20 mm", "40 mm", "20 mm"), ("65 mm", "0 mm", "-13 mm"))))],
-        "unshipped": dict(settings={"cells_per_thickness": 3}),
+        "unshipped": dict(settings={"cells_per_thickness": 3}, note="drag"),
     },
     "pymunk": {
         "arc": [dict(settings={"n_links": 10}, scenario=dict(moment="5 mN*m", duration=0.4, interval=0.02, zeta=1.0),

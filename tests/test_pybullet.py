@@ -1,6 +1,7 @@
-"""PyBullet backends against independent values: the circular arc kappa = M / EI, a propped
-cantilever's prop force 3 M / (2 L) and 3 w L / 8, the small-deflection sag w L^4 / (8 EI), the first cantilever
-frequency with and without added mass, and Bullet's own mass matrix."""
+"""PyBullet backends against independent values: the friction of a propped tip, the small-deflection
+sag w L^4 / (8 EI), the first cantilever frequency with and without added mass, the FEM arc under
+refinement and Bullet's own mass matrix. The chain's arc, the frictionless propped cantilever (chain
+and FEM strip) and an unshipped spec are in test_physics_contract.py."""
 import math
 import tomllib
 
@@ -10,11 +11,11 @@ from scipy.optimize import brentq
 
 pytest.importorskip("pybullet")
 
+from conftest import observed  # noqa: E402
 from trhbench import model, spec  # noqa: E402
-from trhbench.backends import registry  # noqa: E402
 from trhbench.backends.base import Unsupported  # noqa: E402
-from trhbench.fields import Problems  # noqa: E402
 from trhbench.metrics import circle_fit  # noqa: E402
+from trhbench.simulate import Session, simulate  # noqa: E402
 
 FREE = """
 id = "t-v1"
@@ -39,43 +40,20 @@ def scenario(extra: str = "", zeta=1.0, E=3.0, M=5.0, g="[0, 0, 0]", medium="air
     return spec.from_dict(tomllib.loads(text))
 
 
-def make(name, sc, **settings):
-    b = registry.load_class(name)(sc, registry.check_settings(name, settings, Problems("test")))
-    b.build()
-    return b
-
-
-def history(b, sc):
-    """Tip angle [rad] at every output time, and the last observation."""
-    out, obs = [], None
-    for t in np.arange(1, round(sc.simulation.duration / sc.simulation.output_interval) + 1) * sc.simulation.output_interval:
-        b.advance(t)
-        obs = b.observe()
-        out.append(obs.tip_angle_rad)
-    return np.array(out), obs
-
-
-def test_chain_circular_arc():
-    sc = scenario()
-    b = make("pybullet_chain", sc, links=10, dt=1e-3)
-    _, obs = history(b, sc)
-    b.close()
-    kappa = 5e-3 / sc.finger.bending_stiffness
-    theta = kappa * sc.finger.length
-    assert obs.tip_angle_rad == pytest.approx(theta, rel=2e-3)
-    assert obs.tip_angle_rad == pytest.approx(model.uniform_moment_tip_angle(sc, 0.6), rel=2e-3)
-    x_arc, z_arc = np.sin(kappa * obs.s_m) / kappa, -(1 - np.cos(kappa * obs.s_m)) / kappa
-    assert np.max(np.hypot(obs.x_m - x_arc, obs.z_m - z_arc)) < 2e-3 * sc.finger.length
+def history(name, sc, **settings):
+    """Tip angle [rad] at every output time after t = 0, and the last observation."""
+    trace = simulate(sc, name, settings)
+    return np.array([f["tip_angle_rad"] for f in trace.frames[1:]]), observed(trace.final)
 
 
 def test_chain_mass_matrix_matches_bullet():
     sc = scenario()
-    b = make("pybullet_chain", sc, links=6, dt=1e-3)
-    b.advance(0.05)
-    b._refresh_inertia()
-    ours = b.joint_mass
-    bullet = np.array(b.p.calculateMassMatrix(b.body, b.q.tolist(), physicsClientId=b.cid))
-    b.close()
+    with Session(sc, "pybullet_chain", {"links": 6, "dt": 1e-3}) as session:
+        session.step_to(0.05, observe=False)
+        b = session.backend
+        b._refresh_inertia()
+        ours = b.joint_mass
+        bullet = np.array(b.p.calculateMassMatrix(b.body, b.q.tolist(), physicsClientId=b.cid))
     assert np.allclose(ours, bullet, rtol=1e-6, atol=1e-12 * np.abs(bullet).max())
 
 
@@ -84,15 +62,16 @@ def test_chain_implicit_prediction_matches_bullet_step_in_water():
     # predicted end-of-step rates, added mass included, or the implicit damper is not implicit
     sc = scenario(medium="fresh_water", g="[0, 0, -9.81]")
     dt = 1e-3
-    b = make("pybullet_chain", sc, links=8, dt=dt, inertia_refresh=0.0)
-    tau = b._torques(0.0)
-    straight = np.ones(b.q.size, complex)  # link tangents at rest
-    load = b.actuation.moment(0.0, 0.0) + b.kin.link_torques(straight, b.weight_lever)
-    predicted = b.lhs_inv @ (dt * load)
-    b.p.setJointMotorControlArray(b.body, b.joints, b.p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=b.cid)
-    b.p.stepSimulation(physicsClientId=b.cid)
-    b._read_state()
-    b.close()
+    with Session(sc, "pybullet_chain", {"links": 8, "dt": dt, "inertia_refresh": 0.0}) as session:
+        b = session.backend  # built, not stepped: Bullet's own step is the one under test
+        tau = b._torques(0.0)
+        straight = np.ones(b.q.size, complex)  # link tangents at rest
+        load = b.actuation.moment(0.0, 0.0) + b.kin.link_torques(straight, b.weight_lever)
+        predicted = b.lhs_inv @ (dt * load)
+        b.p.setJointMotorControlArray(b.body, b.joints, b.p.TORQUE_CONTROL, forces=tau.tolist(),
+                                      physicsClientId=b.cid)
+        b.p.stepSimulation(physicsClientId=b.cid)
+        b._read_state()
     assert np.abs(predicted).max() > 0
     assert np.allclose(b.v, predicted, rtol=1e-6, atol=1e-9 * np.abs(predicted).max())
 
@@ -105,13 +84,11 @@ friction = {mu}
 """
 
 
-@pytest.mark.parametrize("mu, dt", [(0.0, 1e-3), (0.5, 1e-3), (0.0, 2e-3)])
-def test_chain_propped_cantilever_force(mu, dt):
+@pytest.mark.parametrize("mu, dt", [(0.5, 1e-3)])  # frictionless: test_physics_contract
+def test_chain_propped_cantilever_force_with_friction(mu, dt):
     # rest curvature M / EI on a clamped beam whose tip rests on a box: prop force 3 M / (2 L)
     sc = scenario(BOX_UNDER_TIP.format(mu=mu), M=1.0, T=0.5)
-    b = make("pybullet_chain", sc, links=10, dt=dt)
-    _, obs = history(b, sc)
-    b.close()
+    _, obs = history("pybullet_chain", sc, links=10, dt=dt)
     expected = 1.5 * 1e-3 / sc.finger.length
     assert obs.contact_force_n[2] == pytest.approx(-expected, rel=0.02)
     # bending shortens the beam's span, so the stuck tip drags the box toward the clamp (-x),
@@ -123,9 +100,7 @@ def test_chain_propped_cantilever_force(mu, dt):
 
 def test_chain_buoyant_sag_small_deflection():
     sc = scenario(E=30.0, M=0.0, g="[0, 0, -9.81]", medium="fresh_water", T=0.6)
-    b = make("pybullet_chain", sc, links=10, dt=1e-3)
-    _, obs = history(b, sc)
-    b.close()
+    _, obs = history("pybullet_chain", sc, links=10, dt=1e-3)
     w = (sc.finger.density - 998.0) * sc.finger.area * 9.81
     sag = w * sc.finger.length**4 / (8 * sc.finger.bending_stiffness)
     assert -obs.z_m[-1] == pytest.approx(sag, rel=0.02)
@@ -134,9 +109,7 @@ def test_chain_buoyant_sag_small_deflection():
 def first_peak_time(medium: str, cd: float) -> tuple[float, float]:
     """Time of the first tip-angle maximum after a step moment [s], and its overshoot ratio."""
     sc = scenario(zeta=0.0, M=2.0, medium=medium, cd=cd, T=0.3, dt_out=0.001)
-    b = make("pybullet_chain", sc, links=10, dt=5e-4)
-    theta, _ = history(b, sc)
-    b.close()
+    theta, _ = history("pybullet_chain", sc, links=10, dt=5e-4)
     i = int(np.argmax(theta[:250]))
     return (i + 1) * 1e-3, theta[i] / (2e-3 * sc.finger.length / sc.finger.bending_stiffness)
 
@@ -178,9 +151,7 @@ fluid_viscosity = "1e-3 Pa*s"
 duration = "0.8 s"
 """ + TWO_BOXES
     sc = spec.from_dict(tomllib.loads(text))
-    b = make("pybullet_chain", sc, links=10, dt=1e-3)
-    _, obs = history(b, sc)
-    b.close()
+    _, obs = history("pybullet_chain", sc, links=10, dt=1e-3)
     # theta = L M(theta) / EI on the extensor's range (model.uniform_moment_tip_angle scans past it)
     act, f = model.Actuation(sc), sc.finger
     limit = 2 * math.atan(sc.actuator.tube_length / (2 * sc.actuator.tube_radius))
@@ -194,9 +165,8 @@ duration = "0.8 s"
 
 def test_chain_rejects_out_of_plane_gravity():
     sc = scenario(g="[0, -9.81, 0]")
-    b = registry.load_class("pybullet_chain")(sc, registry.check_settings("pybullet_chain", {}, Problems("t")))
     with pytest.raises(Unsupported):
-        b.build()
+        simulate(sc, "pybullet_chain")
 
 
 # ----------------------------------------------------------------------------- FEM
@@ -216,9 +186,8 @@ def test_fem_mesh_volume_and_conformity():
 
 def test_fem_fluid_loads_unsupported():
     sc = scenario(M=0.0, medium="fresh_water")
-    b = registry.load_class("pybullet_fem")(sc, registry.check_settings("pybullet_fem", {}, Problems("t")))
     with pytest.raises(Unsupported, match="drag and added mass"):
-        b.build()
+        simulate(sc, "pybullet_fem")
 
 
 def test_fem_tip_couple_bends_a_circular_arc_locked_stiff():
@@ -229,9 +198,7 @@ def test_fem_tip_couple_bends_a_circular_arc_locked_stiff():
     arc = 5e-3 * f.length / f.bending_stiffness
     angles = []
     for nx in (5, 10):
-        b = make("pybullet_fem", sc, elements_length=nx, elements_thickness=1)
-        tips, obs = history(b, sc)
-        b.close()
+        tips, obs = history("pybullet_fem", sc, elements_length=nx, elements_thickness=1)
         assert abs(tips[-1] - tips[-2]) < 0.1 * tips[-1], "settled (the locked mode is lightly damped)"
         r, residual = circle_fit(obs.x_m, obs.z_m)
         assert residual < 1e-3 * f.length
@@ -246,42 +213,11 @@ def test_fem_sag_stiffens_less_when_refined():
     ref = model.equilibrium(sc, 0.3).z[-1]
     sags = []
     for shape in ((5, 1, 1), (10, 1, 2)):
-        b = make("pybullet_fem", sc, elements_length=shape[0], elements_width=shape[1], elements_thickness=shape[2])
-        _, obs = history(b, sc)
-        b.close()
+        _, obs = history("pybullet_fem", sc, elements_length=shape[0], elements_width=shape[1],
+                         elements_thickness=shape[2])
         assert obs.s_m[-1] == pytest.approx(sc.finger.length) and obs.contact_force_n is None
         sags.append(obs.z_m[-1])
     assert ref < sags[1] < sags[0] < 0
-
-
-@pytest.mark.parametrize("load", ["tip couple", "weight"])
-def test_fem_propped_tip_force(load):
-    # a cantilever whose tip rests on a support carries R = 3 M / (2 L) under a tip couple M and 3 w L / 8
-    # under its weight w per length, whatever its (uniform) stiffness, so locking leaves R alone; the
-    # support's top sits one collision margin below the finger
-    L, h, M = 0.1, 0.006, 5e-3
-    top = -h / 2 - h / 20
-    box = f"""
-[[obstacles]]
-shape = "box"
-size = ["2.5 mm", "40 mm", "20 mm"]
-position = ["{L * 1e3} mm", "0 mm", "{(top - 0.01) * 1e3} mm"]
-friction = 0.0
-"""
-    if load == "tip couple":
-        sc = scenario(box, M=M * 1e3, zeta=1.0, T=0.6, dt_out=0.1)
-        expected = 3 * M / (2 * L)
-    else:
-        sc = scenario(box, M=0.0, g="[0, 0, -9.81]", zeta=1.0, T=0.6, dt_out=0.1)
-        expected = 3 * sc.finger.mass_per_length * 9.81 * L / 8
-    b = make("pybullet_fem", sc, elements_length=10, elements_thickness=1)
-    _, obs = history(b, sc)
-    b.close()
-    assert abs(obs.z_m[-1]) < 1e-5, "the support holds the tip"
-    force = obs.contact_force_n
-    # measured -5 % (tip couple; FEM shear and locking) and +5 % (weight; Bullet's equal node masses)
-    assert force[2] == pytest.approx(-expected, rel=0.1)
-    assert abs(force[0]) < 1e-3 * abs(force[2])
 
 
 def test_circle_fit_of_an_arc():
@@ -301,8 +237,7 @@ size = ["20 mm", "40 mm", "20 mm"]
 position = ["50 mm", "0 mm", "-40 mm"]
 friction = 0.5
 """
-    b = make("pybullet_fem", scenario(box, M=0.0, T=0.1, dt_out=0.1), elements_length=5, elements_thickness=1)
-    b.advance(0.01)
-    assert b.observe().contact_force_n is None
-    assert any("contact force not reported with friction" in n for n in b.notes)
-    b.close()
+    trace = simulate(scenario(box, M=0.0, T=0.1, dt_out=0.1), "pybullet_fem",
+                     {"elements_length": 5, "elements_thickness": 1}, times=[0.01])
+    assert trace.final["contact_force_n"] is None
+    assert any("contact force not reported with friction" in n for n in trace.notes)

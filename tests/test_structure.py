@@ -1,0 +1,21 @@
+"""Structure: `trhbench.simulate` is the only build -> advance -> observe loop in the tree."""
+import os
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+NEEDLE = "." + "advance("  # spelt in two so that this file does not match itself
+ALLOWED = {ROOT / "trhbench" / "simulate.py"} | set((ROOT / "backends").glob("*.py"))
+
+
+def python_files():
+    """The project's own Python files (no virtual environments, builds or caches)."""
+    skip = {"venv", "build", "dist", "node_modules", "__pycache__"}
+    for folder, dirs, files in os.walk(ROOT):
+        dirs[:] = [d for d in dirs if d not in skip and not d.startswith(".") and not d.endswith(".egg-info")]
+        yield from (Path(folder) / f for f in files if f.endswith(".py"))
+
+
+def test_only_simulate_and_backends_call_advance():
+    callers = [str(p.relative_to(ROOT)) for p in python_files()
+               if p not in ALLOWED and NEEDLE in p.read_text(encoding="utf-8", errors="replace")]
+    assert not callers, f"drive backends through trhbench.simulate (simulate or Session), not advance(): {callers}"
