@@ -85,6 +85,7 @@ class CalculixSolid(Backend):
         self.solution = None
         self.current = 0
         self.ccx_seconds = 0.0  # wall time inside ccx itself, to measure the adapter's overhead
+        self.ccx_runs = 0  # ccx runs the tip moment balance took (its secant iterations)
         self.notes += self._modelling_notes()
 
     def _modelling_notes(self) -> list[str]:
@@ -204,6 +205,7 @@ class CalculixSolid(Backend):
             raise RuntimeError(f"ccx ran past its timeout of {self.settings['timeout']:g} s") from None
         finally:
             self.ccx_seconds += time.perf_counter() - start
+            self.ccx_runs += 1
         self.steps += _increments(self.workdir / "finger.sta")
         result = read_dat(self.workdir / "finger.dat", len(rotations), self.mesh.n_nodes, ids)
         if result is None:

@@ -17,8 +17,7 @@ import tomllib
 from pathlib import Path
 
 from trhbench import model, spec
-from trhbench.backends import registry
-from trhbench.fields import Problems
+from trhbench.simulate import Session
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "calculix.md"
 MESHES = ((10, 2, 2, "C3D8I"), (20, 2, 2, "C3D8I"), (40, 2, 4, "C3D8I"), (40, 4, 4, "C3D8I"),
@@ -37,19 +36,15 @@ duration = "1 s"
 
 
 def run(sc, nx, ny, nz, element, solve_times=1, material="linear"):
-    settings = registry.check_settings("calculix", {"elements_length": nx, "elements_width": ny,
-                                                    "elements_thickness": nz, "element": element,
-                                                    "solve_times": solve_times, "material": material},
-                                       Problems("bench"))
-    b = registry.load_class("calculix")(sc, settings)
-    b.build()
-    start = time.perf_counter()
-    b.advance(sc.simulation.duration)
-    wall = time.perf_counter() - start
-    obs, runs = b.observe(), next(n for n in b.notes if n.startswith("moment balance"))
-    b.close()
-    return (math.degrees(obs.tip_angle_rad), wall, b.steps, runs.split(":")[1].split(",")[0].strip(),
-            b.ccx_seconds / wall)
+    """(tip angle [deg], wall [s] of the solve, increments, "N ccx run(s)", fraction of wall in ccx)."""
+    settings = {"elements_length": nx, "elements_width": ny, "elements_thickness": nz, "element": element,
+                "solve_times": solve_times, "material": material}
+    with Session(sc, "calculix", settings) as session:
+        session.step_to(sc.simulation.duration)  # the whole load path: one solve
+        runs, in_ccx = session.backend.ccx_runs, session.backend.ccx_seconds
+    trace = session.trace
+    return (math.degrees(trace.final["tip_angle_rad"]), trace.wall_s, trace.steps, f"{runs} ccx run(s)",
+            in_ccx / trace.wall_s)
 
 
 def rows(sc, reference_deg, solve_times=1, meshes=MESHES, material="linear"):
