@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from trhbench import spec
 from trhbench.backends import registry
 from trhbench.metrics import METRIC_NAMES
 
@@ -32,7 +33,7 @@ def cases(doc, backend):
 @pytest.mark.parametrize("backend", AVAILABLE)
 def test_backend_gives_a_row_per_shipped_scenario(quick_run, backend):
     rows = cases(quick_run, backend)
-    assert sorted(r["scenario"] for r in rows) == ["fold_inflation-v1", "grasp_cube-v1", "underwater_drag-v1"]
+    assert sorted(r["scenario"] for r in rows) == sorted(spec.load(p).id for p in spec.shipped())
     for r in rows:
         assert r["status"] in ("ok", "unsupported"), f"{r['scenario']}: {r['status']}: {r['message']}"
         assert r["backend_version"], "every row records the engine version"

@@ -27,6 +27,8 @@ METRICS = {
     "curvature": ("curvature profile (RMS over mean |kappa|)", "tip_angle_ref_deg",
                   lambda m: _pct(m.get("curvature_error_rel"))),
     "contact_force": ("contact force", "contact_force_ref_n", lambda m: _abs(m.get("contact_force_error_pct"))),
+    "trajectory": ("tip-angle trajectory (RMS against the dynamic reference, % of the largest angle)",
+                   "traj_rms_error_pct", lambda m: m.get("traj_rms_error_pct")),
 }
 
 
@@ -167,6 +169,8 @@ def self_error(record: dict, finest: dict, metric: str) -> float | None:
         return _rel(m.get("tip_angle_deg"), f.get("tip_angle_deg"))
     if metric == "contact_force":
         return _rel(m.get("contact_force_n"), f.get("contact_force_n"))
+    if metric == "trajectory":
+        return _series_difference(record.get("series") or {}, finest.get("series") or {})
     a, b = record.get("shape"), finest.get("shape")
     if not a or not b:
         return None
@@ -179,6 +183,17 @@ def self_error(record: dict, finest: dict, metric: str) -> float | None:
         return None
     k = np.interp(b["curvature_s_m"], a["curvature_s_m"], a["curvature_1pm"])
     return 100.0 * float(np.sqrt(np.mean((k - kf) ** 2))) / scale
+
+
+def _series_difference(a: dict, b: dict) -> float | None:
+    """RMS difference [%] of two tip-angle histories (b's times), over b's largest |angle|."""
+    from trhbench.metrics.series import rms_error_pct
+
+    if not a.get("t_s") or not b.get("t_s"):
+        return None
+    t = np.asarray(b["t_s"], float)
+    theta = np.interp(t, a["t_s"], a["tip_angle_deg"])
+    return rms_error_pct(t, theta, np.asarray(b["tip_angle_deg"], float))
 
 
 def _rel(value, ref):
