@@ -121,7 +121,7 @@ CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
 def needed_capabilities(cls, scenario: Scenario) -> list[str]:
     """The capability attributes (CAPABILITIES keys) that `scenario` needs of backend class `cls`."""
     env, boxes = scenario.environment, physics.in_plane_boxes(scenario)
-    needs = {"models_buoyancy": env.fluid_density > 0, "models_obstacles": bool(scenario.obstacles),
+    needs = {"models_buoyancy": env.fluid_density > 0, "models_obstacles": bool(boxes),
              "models_friction": any(b.friction > 0 for b in boxes),
              "models_out_of_plane_gravity": physics.has_out_of_plane_gravity(scenario)}
     dense = scenario.fluid_loads_matter and cls.quasi_static is not True  # they vanish at equilibrium
@@ -131,7 +131,9 @@ def needed_capabilities(cls, scenario: Scenario) -> list[str]:
 
 def unsupported_reason(cls, scenario: Scenario) -> str | None:
     """Why backend class `cls` cannot run `scenario` (a capability it declares False), else None."""
-    lacking = [name for name in needed_capabilities(cls, scenario) if getattr(cls, name, None) is False]
+    if not any(getattr(cls, name, None) is False for name in CAPABILITIES):
+        return None  # nothing declared missing: the scenario need not be read
+    lacking = [name for name in needed_capabilities(cls, scenario) if getattr(cls, name) is False]
     if not lacking:
         return None
     names = [CAPABILITIES[name] for name in lacking]

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from trhbench import model, units
+from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.fields import Choice, Integer, Quantity
 
@@ -45,6 +45,10 @@ class TaichiMpm(Backend):
     """2-D MLS-MPM (quadratic B-splines, APIC) of the finger in the x–z plane, written in Taichi."""
 
     requires = ("taichi",)
+    quasi_static, models_out_of_plane_gravity = False, False
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_friction = reports_contact_force = True
+    why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     settings_schema = {
         "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2),
         "particles_per_cell": Integer(3, "particles per cell along each axis", ge=1, le=4),
@@ -90,11 +94,9 @@ class TaichiMpm(Backend):
 
     def _check_supported(self) -> None:
         sc, st = self.scenario, self.settings
-        if abs(sc.environment.gravity[1]) > 1e-12:
-            raise Unsupported("gravity along y (out of the x–z plane) needs a 3-D model")
         if st["mass_scale"] > 1 and sc.fluid_loads_matter:
             raise Unsupported("mass_scale > 1 changes the dynamics that drag and added mass act on")
-        if len(list(model._boxes(sc))) > MAX_BOXES:
+        if len(physics.in_plane_boxes(sc)) > MAX_BOXES:
             raise Unsupported(f"more than {MAX_BOXES} obstacles across the finger's width")
 
     def _geometry(self) -> None:
@@ -125,12 +127,11 @@ class TaichiMpm(Backend):
         self.dt = interval / math.ceil(interval / (st["cfl"] * self.dx / c_p))
         per_bin = self.n_particles / self.n_bins
         self.ds = self.L / self.n_bins
-        w = model.net_weight_per_length(sc)
+        w = physics.net_weight_per_length(sc)
         self.p_weight = (w[0] * self.ds / per_bin, w[2] * self.ds / per_bin)  # [N] per particle
         self.fluid = sc.fluid_loads_matter
-        self.p_added_mass = model.added_mass_per_length(sc) * self.ds / per_bin if self.fluid else 0.0
-        env = sc.environment
-        self.drag_k = 0.5 * env.drag_coefficient * env.fluid_density * self.b * self.ds / per_bin
+        self.p_added_mass = physics.added_mass_per_length(sc) * self.ds / per_bin if self.fluid else 0.0
+        self.drag_k = physics.drag_factor(sc) * self.ds / per_bin
         self.c_visc = f.bending_viscosity
         self.degree = self._stable_degree(st["damped_degree"], f.mass_per_length * st["mass_scale"] * self.ds)
         self.damping = self._damping_operator(self.degree)
@@ -182,7 +183,7 @@ class TaichiMpm(Backend):
         self.seg_torque = ti.field(float, nb)  # viscous generalised force of each segment [N*m]
         self.damp_op = ti.field(float, (nb, nb))
         self.boxes = vec(5, float, MAX_BOXES)  # x_lo, x_hi, z_lo, z_hi, friction [m, m, m, m, -]
-        self.n_boxes = len(list(model._boxes(self.scenario)))
+        self.n_boxes = len(physics.in_plane_boxes(self.scenario))
         self.box_impulse = vec(2, float, ())  # momentum removed by the boxes since the last observe [N*s]
         self.bbox = ti.Vector.field(4, int, ())  # node index range touched: i_lo, i_hi, j_lo, j_hi
         self.bin_box = ti.Vector.field(4, int, nb)  # node range touched by each bin's particles
@@ -205,8 +206,8 @@ class TaichiMpm(Backend):
         self.p_bin.from_numpy(np.minimum((x0 / self.ds).astype(np.int32), self.n_bins - 1))
         self.damp_op.from_numpy(self._real(np.pad(self.damping, ((0, 1), (0, 1)))))
         boxes = np.zeros((MAX_BOXES, 5))
-        for k, (x_lo, x_hi, z_lo, z_hi, i) in enumerate(model._boxes(self.scenario)):
-            boxes[k] = x_lo, x_hi, z_lo, z_hi, self.scenario.obstacles[i].friction
+        for k, b in enumerate(physics.in_plane_boxes(self.scenario)):
+            boxes[k] = b.x_lo, b.x_hi, b.z_lo, b.z_hi, b.friction
         self.boxes.from_numpy(self._real(boxes))
 
     def _real(self, arr) -> np.ndarray:
