@@ -1,34 +1,29 @@
-"""Pieces the convergence benchmarks share: build a backend, drive it, score it, format numbers."""
+"""Pieces the convergence benchmarks share: run a backend through trhbench.simulate, score it, format numbers.
+
+Clock: the Trace's perf_counter times (setup = build, wall = inside advance only).
+"""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
-from trhbench.backends import registry
-from trhbench.fields import Problems
+from trhbench.simulate import Session, output_times
 
 
-def backend(name: str, sc, settings: dict, cls=None):
-    """A built backend `name` (or `cls`) for scenario `sc` and its setup time [s]."""
-    cls = cls or registry.load_class(name)
-    b = cls(sc, registry.check_settings(name, settings, Problems("bench")))
-    t0 = time.perf_counter()
-    b.build()
-    return b, time.perf_counter() - t0
+def session(name: str, sc, settings: dict, cls=None) -> Session:
+    """A Session on backend `name` (or `cls`) for scenario `sc`: `with session(...) as run:`."""
+    return Session(sc, name, settings, backend_class=cls, record="final")
 
 
 def simulate(name: str, sc, settings: dict, until=None, cls=None):
-    """Run to `until` (default: the duration); returns backend, observation, setup [s], wall [s]."""
-    b, setup = backend(name, sc, settings, cls)
-    end = sc.simulation.duration if until is None else until
-    wall = 0.0
-    for t in np.arange(1, round(end / sc.simulation.output_interval) + 1) * sc.simulation.output_interval:
-        t0 = time.perf_counter()
-        b.advance(float(t))
-        wall += time.perf_counter() - t0
-    return b, b.observe(), setup, wall
+    """Run in output intervals to `until` (default: the duration); returns the (closed) backend, its
+    last observation, setup [s] and wall [s] from the Trace."""
+    with session(name, sc, settings, cls) as run:
+        for t in output_times(sc, until):
+            run.step_to(float(t), observe=False)  # observed once, at the end, as the tables always were
+        obs = run.backend.observe()
+    return run.backend, obs, run.trace.setup_s, run.trace.wall_s
 
 
 def errors(sc, obs, ref):

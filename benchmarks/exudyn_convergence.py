@@ -21,7 +21,7 @@ import numpy as np
 
 from trhbench import model, spec
 from trhbench.backends import registry
-from trhbench.fields import Problems
+from trhbench.simulate import Session, output_times
 
 NAME = "exudyn_beam"
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "exudyn.md"
@@ -40,27 +40,18 @@ ELEMENTS = (4, 8, 16, 32, 64)
 REPEATS = 3  # timings: best of this many runs (the machine is shared)
 
 
-def make(sc, **settings):
-    """A built backend with `settings` over the defaults."""
-    backend = registry.load_class(NAME)(sc, registry.check_settings(NAME, settings, Problems("bench")))
-    backend.build()
-    return backend
-
-
 def run(sc, **settings):
-    """Run a case at the output interval: (backend, last observation, wall time of advance [s])."""
-    backend = make(sc, **settings)
-    n = int(round(sc.simulation.duration / sc.simulation.output_interval))
-    start = time.perf_counter()
-    for t in np.arange(1, n + 1) * sc.simulation.output_interval:
-        backend.advance(float(t))
-    wall = time.perf_counter() - start
-    return backend, backend.observe(), wall
+    """Run a case at the output interval: (last observation, wall time inside advance [s], steps,
+    node tangent angles [rad]), timed by the Trace."""
+    with Session(sc, NAME, settings, record="final") as session:
+        for t in output_times(sc):
+            session.step_to(float(t), observe=False)
+        obs, angles = session.backend.observe(), session.backend.node_angles_rad
+    return obs, session.trace.wall_s, session.trace.steps, angles
 
 
-def curvature_error(backend, obs, ref) -> float:
+def curvature_error(angles, obs, ref) -> float:
     """Max |kappa - kappa_ref| over the elements, relative to max |kappa_ref| (element-mean curvature)."""
-    angles = -backend._angles(backend._coordinates())
     kappa = np.diff(angles) / np.diff(obs.s_m)
     edges = obs.s_m
     kappa_ref = [np.mean(np.interp(np.linspace(a, b, 21), ref.s, ref.curvature)) for a, b in zip(edges, edges[1:])]
@@ -75,13 +66,12 @@ def convergence(cases):
         for element in ("ancf", "beam2d"):
             for n in ELEMENTS:
                 try:
-                    backend, obs, wall = run(sc, element=element, n_elements=n, solver="static")
+                    obs, wall, _, angles = run(sc, element=element, n_elements=n, solver="static")
                 except Exception as exc:  # a failed case is a row of the table, not the end of the study
                     rows.append((label, element, n, None, None, None, type(exc).__name__))
                     continue
                 rows.append((label, element, n, 100 * (obs.tip_angle_rad / ref.tip_angle - 1),
-                             100 * curvature_error(backend, obs, ref), wall, "ok"))
-                backend.close()
+                             100 * curvature_error(angles, obs, ref), wall, "ok"))
     return rows
 
 
@@ -90,10 +80,8 @@ def dynamic_convergence(sc):
     ref = model.equilibrium(sc, sc.simulation.duration)
     rows = []
     for n in ELEMENTS:
-        backend, obs, wall = run(sc, n_elements=n)
-        rows.append((n, 100 * (obs.tip_angle_rad / ref.tip_angle - 1), wall, backend.steps,
-                     sc.simulation.duration / wall))
-        backend.close()
+        obs, wall, steps, _ = run(sc, n_elements=n)
+        rows.append((n, 100 * (obs.tip_angle_rad / ref.tip_angle - 1), wall, steps, sc.simulation.duration / wall))
     return rows
 
 
@@ -105,13 +93,12 @@ def timestep_study(fold, grasp):
     for sc, dt, k in cases:
         ref = model.equilibrium(sc, sc.simulation.duration)
         try:
-            backend, obs, wall = run(sc, dt=dt, contact_stiffness=k)
+            obs, wall, _, _ = run(sc, dt=dt, contact_stiffness=k)
         except Exception as exc:  # a failed case is a row of the table, not the end of the study
             rows.append((sc.name, dt, k, None, None, None, type(exc).__name__))
             continue
         force = (100 * (obs.contact_force_n[2] / ref.contact_force[2] - 1)) if sc.obstacles else None
         rows.append((sc.name, dt, k, 100 * (obs.tip_angle_rad / ref.tip_angle - 1), force, wall, "ok"))
-        backend.close()
     return rows
 
 
@@ -124,9 +111,8 @@ def shipped():
         for solver in ("static", "dynamic"):
             walls = []
             for _ in range(REPEATS):
-                backend, obs, wall = run(sc, solver=solver)
+                obs, wall, _, _ = run(sc, solver=solver)
                 walls.append(wall)
-                backend.close()
             force = (100 * (obs.contact_force_n[2] / ref.contact_force[2] - 1)) if sc.obstacles else None
             rows.append((name, solver, 100 * (obs.tip_angle_rad / ref.tip_angle - 1), force, min(walls),
                          sc.simulation.duration / min(walls)))
@@ -143,15 +129,15 @@ def overhead(sc):
     """(adapter steps/s, bare steps/s): the advance loop vs one bare SolveDynamic on the same model."""
     adapter, bare = [], []
     for _ in range(REPEATS):
-        backend, _, wall = run(sc)
-        adapter.append(backend.steps / wall)
-        backend.close()
-        backend = make(sc)
-        backend.mbs.SetPreStepUserFunction(0)  # same model, constant rest curvature, no Python per step
-        backend._set_rest_curvature(backend.act.moment(sc.simulation.duration, 0.0))
-        start = time.perf_counter()
-        backend.mbs.SolveDynamic(backend.sim)
-        bare.append(backend.sim.timeIntegration.numberOfSteps / (time.perf_counter() - start))
+        _, wall, steps, _ = run(sc)
+        adapter.append(steps / wall)
+        with Session(sc, NAME) as session:  # built, never advanced: Exudyn's own solver runs it
+            backend = session.backend
+            backend.mbs.SetPreStepUserFunction(0)  # same model, constant rest curvature, no Python per step
+            backend._set_rest_curvature(backend.act.moment(sc.simulation.duration, 0.0))
+            start = time.perf_counter()
+            backend.mbs.SolveDynamic(backend.sim)
+            bare.append(backend.sim.timeIntegration.numberOfSteps / (time.perf_counter() - start))
     return max(adapter), max(bare)
 
 

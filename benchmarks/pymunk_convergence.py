@@ -124,8 +124,8 @@ live; the bare step alone is not the finger's physics.
 """
 
 
-def backend(sc, settings, cls=None):
-    return common.backend(NAME, sc, settings, cls)
+def session(sc, settings, cls=None):
+    return common.session(NAME, sc, settings, cls)
 
 
 def simulate(sc, settings, until=None, cls=None):
@@ -159,11 +159,10 @@ def time_convergence(lines):
     dts = [8e-3, 4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4]
     mid, final = [], []
     for dt in dts:
-        b, setup = backend(sc, {"n_links": 20, "dt": dt})
-        b.advance(0.5)
-        mid.append(b.observe().tip_angle_rad)
-        b.advance(sc.simulation.duration)
-        final.append(errors(sc, b.observe(), ref)[0])
+        with session(sc, {"n_links": 20, "dt": dt}) as run:
+            mid.append(run.step_to(0.5)["tip_angle_rad"])
+            run.step_to(sc.simulation.duration, observe=False)
+            final.append(errors(sc, run.backend.observe(), ref)[0])
     self_err = [abs(m - mid[-1]) for m in mid[:-1]]
     o = order(dts[:-1], self_err)
     lines += ["## Convergence in the time step", "",
@@ -212,8 +211,8 @@ def scenarios(lines):
 
 def bare_space(sc, n):
     """The same space (links, pivots, springs) as a fresh backend, straight and at rest."""
-    b, _ = backend(sc, {"n_links": n})
-    return b.space
+    with session(sc, {"n_links": n}) as run:  # the space outlives close(), which only drops the reference
+        return run.backend.space
 
 
 def adapter_vs_bare(lines):
@@ -225,19 +224,20 @@ def adapter_vs_bare(lines):
     sc = spec.load(spec.resolve("fold_inflation"))
     rows = []
     for n in (10, 20, 40):
-        b, _ = backend(sc, {"n_links": n})
-        b.advance(0.4)  # a bent, moving state
-        space, n_steps = bare_space(sc, n), 400
-        dt_bare = 1e-5 / b.u.T
-        adapter, bare = [], []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            b.advance(b.t + n_steps * b.dt_s)
-            adapter.append((time.perf_counter() - t0) / n_steps)
-            t0 = time.perf_counter()
-            for _ in range(n_steps):
-                space.step(dt_bare)
-            bare.append((time.perf_counter() - t0) / n_steps)
+        with session(sc, {"n_links": n}) as run:
+            b = run.backend
+            run.step_to(0.4, observe=False)  # a bent, moving state
+            space, n_steps = bare_space(sc, n), 400
+            dt_bare = 1e-5 / b.u.T
+            adapter, bare = [], []
+            for _ in range(3):
+                wall = run.trace.wall_s
+                run.step_to(b.t + n_steps * b.dt_s, observe=False)
+                adapter.append((run.trace.wall_s - wall) / n_steps)
+                t0 = time.perf_counter()
+                for _ in range(n_steps):
+                    space.step(dt_bare)
+                bare.append((time.perf_counter() - t0) / n_steps)
         rows.append((n, 1 / min(adapter), 1 / min(bare)))
     lines += ["## Adapter against the bare pymunk step", "",
               "Same space (links, pivots, springs), best of 3 × 400 steps; the adapter runs fold_inflation from "
