@@ -159,6 +159,12 @@ class PyElasticaRod(Backend):
     def close(self) -> None:
         self.sim = self.rod = self.loads = None
 
+    def straight_rod(self):
+        """A new straight, unloaded CosseratRod with this backend's strip section and elements (benchmarks)."""
+        import elastica as ea
+
+        return self._rod(ea)
+
 
 class FingerLoads:
     """Every per-step load of the finger: actuator tip couple, weight - buoyancy, drag, penalty box

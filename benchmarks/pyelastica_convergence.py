@@ -105,8 +105,8 @@ applied in the damper with the velocity before the step). In air they are left o
 """
 
 
-def backend(sc, settings, cls=None):
-    return common.backend(NAME, sc, settings, cls)
+def session(sc, settings, cls=None):
+    return common.session(NAME, sc, settings, cls)
 
 
 def simulate(sc, settings, until=None, cls=None):
@@ -139,10 +139,9 @@ def time_convergence(lines):
     sc = spec.load(spec.resolve("fold_inflation"))
     cfls, mid, dts = [1.0, 0.7, 0.5, 0.35, 0.25], [], []
     for cfl in cfls:
-        b, _ = backend(sc, {"n_elements": 20, "cfl": cfl})
-        b.advance(0.5)
-        mid.append(b.observe().tip_angle_rad)
-        dts.append(b.dt)
+        with session(sc, {"n_elements": 20, "cfl": cfl}) as run:
+            mid.append(run.step_to(0.5)["tip_angle_rad"])
+            dts.append(run.backend.dt)
     self_err = [abs(m - mid[-1]) for m in mid[:-1]]
     o = order(dts[:-1], self_err)
     lines += ["## Convergence in the time step", "",
@@ -161,18 +160,16 @@ def largest_stable(lines):
               "fold_inflation run to 0.4 s (through the fast part of the inflation); `ok` = finite and "
               "within 0.5° of the cfl-0.5 run.", "", "| n_elements | cfl | dt [µs] | result |", "|---|---|---|---|"]
     for n in (10, 20, 40):
-        base, _ = backend(sc, {"n_elements": n})
-        base.advance(0.4)
-        theta0 = base.observe().tip_angle_rad
+        with session(sc, {"n_elements": n}) as base:
+            theta0 = base.step_to(0.4)["tip_angle_rad"]
         for cfl in (0.7, 1.0, 1.3, 1.7):
-            b, _ = backend(sc, {"n_elements": n, "cfl": cfl})
-            try:
-                b.advance(0.4)
-                theta = b.observe().tip_angle_rad
-                result = "ok" if abs(math.degrees(theta - theta0)) < 0.5 else f"wrong ({math.degrees(theta):.1f}°)"
-            except (RuntimeError, FloatingPointError, ValueError) as exc:
-                result = f"blew up ({type(exc).__name__})"
-            lines.append(f"| {n} | {cfl} | {b.dt * 1e6:.3g} | {result} |")
+            with session(sc, {"n_elements": n, "cfl": cfl}) as run:
+                try:
+                    theta = run.step_to(0.4)["tip_angle_rad"]
+                    result = "ok" if abs(math.degrees(theta - theta0)) < 0.5 else f"wrong ({math.degrees(theta):.1f}°)"
+                except (RuntimeError, FloatingPointError, ValueError) as exc:
+                    result = f"blew up ({type(exc).__name__})"
+            lines.append(f"| {n} | {cfl} | {run.backend.dt * 1e6:.3g} | {result} |")
             if result != "ok":
                 break
     lines.append("")
@@ -204,7 +201,7 @@ def bare_simulator(b):
         pass
 
     sim = Bare()
-    rod = b._rod(ea)
+    rod = b.straight_rod()
     sim.append(rod)
     sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
     sim.finalize()
@@ -217,18 +214,19 @@ def adapter_vs_bare(lines):
     sc = spec.load(spec.resolve("fold_inflation"))
     rows = []
     for n in (20, 40, 80):
-        b, _ = backend(sc, {"n_elements": n})
-        b.advance(0.05)
-        bare, stepper, n_steps = bare_simulator(b), ea.PositionVerlet(), 1000
-        adapter_t, bare_t, t = [], [], 0.0
-        for _ in range(3):
-            t0 = time.perf_counter()
-            b.advance(b.t + n_steps * b.dt)
-            adapter_t.append((time.perf_counter() - t0) / n_steps)
-            t0 = time.perf_counter()
-            for _ in range(n_steps):
-                t = stepper.step(bare, t, b.dt)
-            bare_t.append((time.perf_counter() - t0) / n_steps)
+        with session(sc, {"n_elements": n}) as run:
+            b = run.backend
+            run.step_to(0.05, observe=False)
+            bare, stepper, n_steps = bare_simulator(b), ea.PositionVerlet(), 1000
+            adapter_t, bare_t, t = [], [], 0.0
+            for _ in range(3):
+                wall = run.trace.wall_s
+                run.step_to(b.t + n_steps * b.dt, observe=False)
+                adapter_t.append((run.trace.wall_s - wall) / n_steps)
+                t0 = time.perf_counter()
+                for _ in range(n_steps):
+                    t = stepper.step(bare, t, b.dt)
+                bare_t.append((time.perf_counter() - t0) / n_steps)
         rows.append((n, 1 / min(adapter_t), 1 / min(bare_t)))
     lines += ["## Adapter against the bare PyElastica step", "",
               "Same rod (section, clamp, dt), best of 3 × 1000 steps. Bare: PositionVerlet on the rod and its "
