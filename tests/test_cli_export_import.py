@@ -23,7 +23,7 @@ def test_import_adds_a_scored_external_row(tmp_path):
     doc = json.loads((tmp_path / "run" / "results.json").read_text())
     rec = doc["records"][0]
     assert rec["backend"] == "external:sofa" and rec["settings"]["sha256"]
-    ref = doc["references"]["grasp_cube-v1"]
+    ref = doc["references"][f"grasp_cube-v1@{rec['spec_hash']}"]  # one reference per (id, spec_hash)
     assert rec["metrics"]["tip_angle_error_pct"] == 100 * (100.0 - ref["tip_angle_deg"]) / ref["tip_angle_deg"]
     assert rec["metrics"]["contact_force_ref_n"] == ref["contact_force_n"]
 
