@@ -18,39 +18,30 @@ import numpy as np
 
 from trhbench import model, spec
 from trhbench.backends import registry
-from trhbench.fields import Problems
+from trhbench.simulate import Session, output_times
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "mujoco.md"
 ELEMENTS = (5, 10, 20, 40, 80)
 TIMESTEPS = {"mujoco_rod": (1e-3, 2e-3, 4e-3), "mujoco_chain": (5e-4, 1e-3, 2e-3)}
 SIZE_KEY = {"mujoco_rod": "n_elements", "mujoco_chain": "n_links"}
 SCENARIOS = ("fold_inflation", "grasp_cube", "underwater_drag")
-CLOCK = time.process_time  # CPU seconds of this process: the shared machine's wall clock counts other jobs
+CLOCK = time.perf_counter  # the Trace's clock, so bare loops compare with the adapter's wall_s
 
 
-def make(name, sc, settings):
-    """A built backend and its setup time [s]."""
-    b = registry.load_class(name)(sc, registry.check_settings(name, settings, Problems("bench")))
-    start = CLOCK()
-    b.build()
-    return b, CLOCK() - start
+def simulate(name, sc, settings, record="final"):
+    """Run the scenario at its output interval: (the closed backend, its Trace); setup_s and wall_s
+    are the Trace's perf_counter seconds."""
+    with Session(sc, name, settings, record=record) as run:
+        for t in output_times(sc):
+            run.step_to(float(t))
+    return run.backend, run.trace
 
 
-def simulate(name, sc, settings):
-    """Run the scenario at its output interval; (backend, setup [s], run [s]), CPU seconds."""
-    b, setup = make(name, sc, settings)
-    dt = sc.simulation.output_interval
-    start = CLOCK()
-    for k in range(1, int(round(sc.simulation.duration / dt)) + 1):
-        b.advance(k * dt)
-    return b, setup, CLOCK() - start
-
-
-def errors(b, ref):
-    """Tip-angle error [%], tip-position error [mm] of the backend's last observation."""
-    obs = b.observe()
-    angle = 100 * (obs.tip_angle_rad / ref.tip_angle - 1)
-    return angle, 1e3 * math.hypot(obs.x_m[-1] - ref.x[-1], obs.z_m[-1] - ref.z[-1])
+def errors(trace, ref):
+    """Tip-angle error [%], tip-position error [mm] of the trace's last frame."""
+    obs = trace.final
+    angle = 100 * (obs["tip_angle_rad"] / ref.tip_angle - 1)
+    return angle, 1e3 * math.hypot(obs["x_m"][-1] - ref.x[-1], obs["z_m"][-1] - ref.z[-1])
 
 
 def convergence(name, sc, ref):
@@ -58,16 +49,17 @@ def convergence(name, sc, ref):
     rows, err = [], {}
     for n in ELEMENTS:
         for dt in TIMESTEPS[name]:
-            b, setup, wall = simulate(name, sc, {SIZE_KEY[name]: n, "dt": dt})
+            b, trace = simulate(name, sc, {SIZE_KEY[name]: n, "dt": dt})
+            setup, wall = trace.setup_s, trace.wall_s
             used = getattr(b, "n", n)
             if used != n:  # the rod caps n where spacing <= thickness: report it once per n
                 rows.append(f"| {n} | {dt * 1e3:g} | not compilable: spacing {sc.finger.length / n * 1e3:.2f} mm "
                             f"<= thickness {sc.finger.thickness * 1e3:g} mm (capped to {used}) | | | | | |")
                 break
-            angle, pos = errors(b, ref)
+            angle, pos = errors(trace, ref)
             err[(n, dt)] = angle
-            rows.append(f"| {n} | {dt * 1e3:g} | {angle:+.3f} % | {pos:.2f} | {b.steps / wall:,.0f} | "
-                        f"{sc.simulation.duration / wall:.1f} | {1e6 * wall / b.steps:.0f} | {setup * 1e3:.0f} |")
+            rows.append(f"| {n} | {dt * 1e3:g} | {angle:+.3f} % | {pos:.2f} | {trace.steps / wall:,.0f} | "
+                        f"{sc.simulation.duration / wall:.1f} | {1e6 * wall / trace.steps:.0f} | {setup * 1e3:.0f} |")
             print(name, rows[-1], flush=True)
     return rows, err
 
@@ -77,11 +69,12 @@ def cap_rows(name, sc, ref):
     cap = registry.load_class(name)(sc, {"n_elements": 2, "dt": 2e-3, "solver": "Newton"}).max_elements()
     rows, err = [], {}
     for dt in TIMESTEPS[name]:
-        b, setup, wall = simulate(name, sc, {"n_elements": cap, "dt": dt})
-        angle, pos = errors(b, ref)
+        _, trace = simulate(name, sc, {"n_elements": cap, "dt": dt})
+        setup, wall = trace.setup_s, trace.wall_s
+        angle, pos = errors(trace, ref)
         err[(cap, dt)] = angle
-        rows.append(f"| {cap} (limit) | {dt * 1e3:g} | {angle:+.3f} % | {pos:.2f} | {b.steps / wall:,.0f} | "
-                    f"{sc.simulation.duration / wall:.1f} | {1e6 * wall / b.steps:.0f} | {setup * 1e3:.0f} |")
+        rows.append(f"| {cap} (limit) | {dt * 1e3:g} | {angle:+.3f} % | {pos:.2f} | {trace.steps / wall:,.0f} | "
+                    f"{sc.simulation.duration / wall:.1f} | {1e6 * wall / trace.steps:.0f} | {setup * 1e3:.0f} |")
         print(name, rows[-1], flush=True)
     return rows, err
 
@@ -108,8 +101,7 @@ def settled_orders(name, dt):
     ns = sorted({min(n, cap) for n in ELEMENTS})
     err = {}
     for n in ns:
-        b, _, _ = simulate(name, sc, {SIZE_KEY[name]: n, "dt": dt})
-        err[(n, dt)] = errors(b, ref)[0]
+        err[(n, dt)] = errors(simulate(name, sc, {SIZE_KEY[name]: n, "dt": dt})[1], ref)[0]
     text = ", ".join(f"n = {n}: {err[(n, dt)]:+.4f} %" for n in ns)
     return text, orders(err, dt)
 
@@ -124,20 +116,22 @@ def bare_ratio(name, scenario_name, repeats=3):
 
     sc = spec.load(spec.resolve(scenario_name))
     adapter = bare = 0.0
-    for _ in range(repeats):
-        b, _ = make(name, sc, {})
-        start = CLOCK()
-        b.advance(sc.simulation.duration)
-        adapter = max(adapter, b.steps / (CLOCK() - start))
-        m, d = b.model, b.data
-        xfrc, qfrc = d.xfrc_applied.copy(), d.qfrc_applied.copy()
-        mujoco.mj_resetData(m, d)
-        d.xfrc_applied[:], d.qfrc_applied[:] = xfrc, qfrc
-        start = CLOCK()
-        for _ in range(b.steps):
-            mujoco.mj_step(m, d)
-        bare = max(bare, b.steps / (CLOCK() - start))
-    load_s = timeit.repeat(lambda: b.load(sc.simulation.duration), timer=CLOCK, number=500, repeat=repeats)
+    for i in range(repeats):
+        with Session(sc, name, {}) as run:
+            b = run.backend
+            run.step_to(sc.simulation.duration, observe=False)
+            adapter = max(adapter, b.steps / run.trace.wall_s)
+            m, d = b.model, b.data
+            xfrc, qfrc = d.xfrc_applied.copy(), d.qfrc_applied.copy()
+            mujoco.mj_resetData(m, d)
+            d.xfrc_applied[:], d.qfrc_applied[:] = xfrc, qfrc
+            start = CLOCK()
+            for _ in range(b.steps):
+                mujoco.mj_step(m, d)
+            bare = max(bare, b.steps / (CLOCK() - start))
+            if i == repeats - 1:  # the Python load on a frozen state, before close() frees the model
+                load_s = timeit.repeat(lambda: b.load(sc.simulation.duration), timer=CLOCK, number=500,
+                                       repeat=repeats)
     load_us = 1e6 * min(load_s) / 500
     row = (f"| {name} | {scenario_name} | {b.steps} | {adapter:,.0f} | {bare:,.0f} | {adapter / bare:.2f} | "
            f"{load_us:.0f} |")
@@ -151,11 +145,12 @@ def scenario_rows(name):
     for scn in SCENARIOS:
         sc = spec.load(spec.resolve(scn))
         ref = model.equilibrium(sc, sc.simulation.duration)
-        b, setup, wall = simulate(name, sc, {})
-        angle, pos = errors(b, ref)
-        force = b.observe().contact_force_n
+        _, trace = simulate(name, sc, {})
+        setup, wall = trace.setup_s, trace.wall_s
+        angle, pos = errors(trace, ref)
+        force = trace.final["contact_force_n"]
         f_text = "" if force is None else f"{force[2]:.4f} / {ref.contact_force[2]:.4f}"
-        out.append(f"| {name} | {scn} | {math.degrees(b.observe().tip_angle_rad):.2f} / "
+        out.append(f"| {name} | {scn} | {math.degrees(trace.final['tip_angle_rad']):.2f} / "
                    f"{math.degrees(ref.tip_angle):.2f} | {angle:+.2f} % | {pos:.2f} | {f_text} | "
                    f"{sc.simulation.duration / wall:.1f} | {setup * 1e3:.0f} |")
         print(out[-1], flush=True)
@@ -183,12 +178,8 @@ output_interval = "1 ms"
 def ring_down(name, settings, zeta, rho):
     """Free vibration after a released moment: (period [s], damping ratio) of the smoothed tip z."""
     sc = spec.from_dict(tomllib.loads(FREE.format(zeta=zeta, rho=rho)))
-    b, _ = make(name, sc, settings)
-    zs = []
-    for k in range(1, 1201):
-        b.advance(k * 1e-3)
-        zs.append(b.observe().z_m[-1])
-    zs = np.array(zs[100:])
+    _, trace = simulate(name, sc, settings, record="all")  # output every 1 ms, to 1.2 s
+    zs = np.array([f["z_m"][-1] for f in trace.frames[1:]][100:])
     z = np.convolve(zs - zs.mean(), np.ones(15) / 15, mode="valid")  # 15 ms: removes higher-mode ripple
     up = np.nonzero((z[:-1] < 0) & (z[1:] >= 0))[0]
     period = float(np.mean(np.diff(up - z[up] / (z[up + 1] - z[up])))) * 1e-3
@@ -230,7 +221,7 @@ fluid_viscosity = "1e-3 Pa*s"
 [simulation]
 duration = "1.0 s"
 """
-    sags = [simulate(name, spec.from_dict(tomllib.loads(text.format(rho=rho))), settings)[0].observe().z_m[-1]
+    sags = [simulate(name, spec.from_dict(tomllib.loads(text.format(rho=rho))), settings)[1].final["z_m"][-1]
             for rho in (0.5, 575.0)]
     return sags[1] / sags[0]
 
@@ -275,9 +266,9 @@ def render(version, ref, tables, orders_text, bare, scen, phys) -> str:
 TEMPLATE = """# MuJoCo backends: `mujoco_rod` and `mujoco_chain`
 
 Measured by `benchmarks/mujoco_convergence.py` on {date} (MuJoCo {version}, {machine}, one core of a
-2-core machine shared with other jobs). Times are CPU seconds of the benchmark process
-(`time.process_time`): the wall clock of the busy machine also counts the time other jobs held the
-core, so wall-clock rates (what the runner records) are lower whenever the machine is loaded.
+2-core machine shared with other jobs). Times are the wall seconds of `trhbench.simulate`'s Trace
+(`time.perf_counter`, setup = build, run = inside advance only), the clock the runner records; on
+the busy machine they also count the time other jobs held the core, so compare within a table.
 Reproduce with
 
     .venv/bin/python benchmarks/mujoco_convergence.py
