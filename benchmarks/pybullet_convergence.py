@@ -27,8 +27,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from trhbench import model, spec  # noqa: E402
-from trhbench.backends import registry  # noqa: E402
-from trhbench.fields import Problems  # noqa: E402
+from trhbench.simulate import output_times  # noqa: E402
 from trhbench.metrics import circle_fit  # noqa: E402
 
 import common  # noqa: E402  (benchmarks/common.py)
@@ -50,20 +49,13 @@ output_interval = "10 ms"
 
 
 def simulate(name: str, sc, settings: dict):
-    """Run one case like the harness does; returns the backend (closed), last observation, setup and wall [s]."""
-    b = registry.load_class(name)(sc, registry.check_settings(name, settings, Problems("bench")))
-    t0 = time.perf_counter()
-    b.build()
-    setup = time.perf_counter() - t0
-    n_out = int(round(sc.simulation.duration / sc.simulation.output_interval))
-    wall, obs = 0.0, None
-    for t in np.arange(1, n_out + 1) * sc.simulation.output_interval:
-        t0 = time.perf_counter()
-        b.advance(t)
-        wall += time.perf_counter() - t0
-        obs = b.observe()
-    b.close()
-    return b, obs, setup, wall
+    """Run one case like the harness does (observed at every output time); returns the backend
+    (closed), last observation, setup and wall [s] from the Trace (perf_counter)."""
+    with common.session(name, sc, settings) as run:
+        for t in output_times(sc):
+            run.step_to(float(t))
+        obs = run.backend.observe()
+    return run.backend, obs, run.trace.setup_s, run.trace.wall_s
 
 
 def errors(sc, obs, ref, joint_length=None) -> dict:
@@ -122,13 +114,16 @@ def bare_loops(n: int, dt: float, steps: int) -> dict:
     torques, set torques, step (what a minimal torque-controlled chain needs each step).
     """
     sc = spec.load(spec.resolve("fold_inflation"))
-    cls = registry.load_class("pybullet_chain")
-    b = cls(sc, registry.check_settings("pybullet_chain", {"links": n, "dt": dt}, Problems("bench")))
-    b.build()
+    with common.session("pybullet_chain", sc, {"links": n, "dt": dt}) as run:
+        return _bare_loops(run, n, steps * dt, steps)
+
+
+def _bare_loops(run, n: int, until: float, steps: int) -> dict:
+    """bare_loops on a built Session: the adapter to `until` [s], then the two bare loops."""
+    b = run.backend
     p, cid, body, joints = b.p, b.cid, b.body, b.joints
-    t0 = time.perf_counter()
-    b.advance(steps * dt)
-    adapter = steps / (time.perf_counter() - t0)
+    run.step_to(until, observe=False)
+    adapter = steps / run.trace.wall_s
     p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=[0.0] * n, physicsClientId=cid)
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -141,7 +136,6 @@ def bare_loops(n: int, dt: float, steps: int) -> dict:
         p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=(m - k * q).tolist(), physicsClientId=cid)
         p.stepSimulation(physicsClientId=cid)
     somo = steps / (time.perf_counter() - t0)
-    b.close()
     return {"links": n, "adapter": adapter, "bare": bare, "somo": somo}
 
 
@@ -231,15 +225,14 @@ def fem_scenarios(names, runs) -> list[dict]:
 
 def fem_bare(sc, settings, steps) -> dict:
     """Steps/s of the adapter's `advance` and of a bare stepSimulation loop on the same built model."""
-    b, _ = common.backend("pybullet_fem", sc, settings)
-    t0 = time.perf_counter()
-    b.advance(steps * b.dt)
-    adapter = steps / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        b.p.stepSimulation(physicsClientId=b.cid)
-    bare = steps / (time.perf_counter() - t0)
-    b.close()
+    with common.session("pybullet_fem", sc, settings) as run:
+        b = run.backend
+        run.step_to(steps * b.dt, observe=False)
+        adapter = steps / run.trace.wall_s
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            b.p.stepSimulation(physicsClientId=b.cid)
+        bare = steps / (time.perf_counter() - t0)
     mesh = "x".join(str(settings[k]) for k in ("elements_length", "elements_width", "elements_thickness"))
     return {"mesh": mesh, "scenario": sc.id, "adapter": adapter, "bare": bare, "ratio": adapter / bare}
 

@@ -144,14 +144,11 @@ def mpm99_step(n_particles: int):
     return substep
 
 
-def _backend(scenario, settings: dict):
-    from trhbench.backends import registry
-    from trhbench.fields import Problems
+def _session(scenario, settings: dict):
+    """A Session on taichi_mpm (`with _session(...) as run:`); times from its Trace (perf_counter)."""
+    from trhbench.simulate import Session
 
-    parsed = registry.check_settings("taichi_mpm", settings, Problems("bench"))
-    b = registry.load_class("taichi_mpm")(scenario, parsed)
-    b.build()
-    return b
+    return Session(scenario, "taichi_mpm", settings, record="final")
 
 
 def job_speed(cells: int, precision: str, steps: int) -> dict:
@@ -160,7 +157,13 @@ def job_speed(cells: int, precision: str, steps: int) -> dict:
     import taichi as ti
     from trhbench import spec
 
-    b = _backend(spec.load(spec.resolve("fold_inflation")), {"cells_per_thickness": cells, "precision": precision})
+    with _session(spec.load(spec.resolve("fold_inflation")), {"cells_per_thickness": cells, "precision": precision}) as run:
+        return _speed(run, ti, cells, precision, steps)
+
+
+def _speed(run, ti, cells: int, precision: str, steps: int) -> dict:
+    """job_speed on a built Session."""
+    b = run.backend
     n = b.n_particles
     t0 = time.perf_counter()
     ref = mpm99_step(n)
@@ -169,9 +172,9 @@ def job_speed(cells: int, precision: str, steps: int) -> dict:
     jit_ref = time.perf_counter() - t0
     ours, theirs = [], []
     for _ in range(3):
-        t0 = time.perf_counter()
-        b.advance((b.t_step + steps) * b.dt)
-        ours.append(time.perf_counter() - t0)
+        wall = run.trace.wall_s
+        run.step_to((b.t_step + steps) * b.dt, observe=False)
+        ours.append(run.trace.wall_s - wall)
         t0 = time.perf_counter()
         for _ in range(steps):
             ref()
@@ -195,13 +198,13 @@ def job_accuracy(kind: str, cells: int, precision: str, extra: dict) -> dict:
     else:
         sc = spec.load(spec.resolve(kind))
         ref = math.degrees(model.equilibrium(sc, sc.simulation.duration).tip_angle)
-    b = _backend(sc, {"cells_per_thickness": cells, "precision": precision, **extra})
-    t0 = time.perf_counter()
-    dt_out = sc.simulation.output_interval
-    for k in range(1, int(round(sc.simulation.duration / dt_out)) + 1):
-        b.advance(k * dt_out)
-    wall = time.perf_counter() - t0
-    obs = b.observe()
+    from trhbench.simulate import output_times
+
+    with _session(sc, {"cells_per_thickness": cells, "precision": precision, **extra}) as run:
+        for t in output_times(sc):
+            run.step_to(float(t), observe=False)
+        b, obs, rate = run.backend, run.backend.observe(), run.backend.extra_metrics()["particle_steps_per_s"]
+    wall = run.trace.wall_s
     force = None if obs.contact_force_n is None else [float(f) for f in obs.contact_force_n]
     ref_force = None
     if sc.obstacles:
@@ -209,7 +212,7 @@ def job_accuracy(kind: str, cells: int, precision: str, extra: dict) -> dict:
     return {"kind": kind, "cells": cells, "ref_force": ref_force, "precision": precision, "extra": extra, "dx_mm": b.dx * 1e3,
             "particles": b.n_particles, "steps": b.steps, "tip_deg": math.degrees(obs.tip_angle_rad),
             "ref_deg": ref, "wall_s": wall, "jit_s": b.jit_s, "force": force,
-            "rate": b.extra_metrics()["particle_steps_per_s"]}
+            "rate": rate}
 
 
 def _spawn(job: str, *args) -> dict:
