@@ -404,7 +404,7 @@ class MujocoChain(_Mujoco):
         data = mj.MjData(probe)
         data.qvel[0] = 1.0
         mj.mj_forward(probe, data)
-        exact = env.drag_coefficient * env.fluid_density * f.width * ln**4 / 64
+        exact = physics.drag_factor(self.scenario) * ln**4 / 32  # k int |s|^3 ds over the link, per |w| w
         return exact / -data.qfrc_fluid[0]
 
     def setup(self) -> None:
