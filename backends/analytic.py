@@ -16,6 +16,11 @@ class QuasiStaticElastica(Backend):
     """Planar elastica (solve_bvp) at each output time, continued along the load path; no inertia."""
 
     settings_schema = {"points": Integer(41, "centreline points reported", ge=3)}
+    quasi_static = True
+    models_buoyancy = models_obstacles = reports_contact_force = True
+    models_friction = models_out_of_plane_gravity = False
+    why_not = {"models_friction": "the reference's contact is frictionless",
+               "models_out_of_plane_gravity": "the reference is planar"}
 
     @classmethod
     def version(cls) -> str:
@@ -53,6 +58,10 @@ class ConstantCurvatureLagrangian(Backend):
         "rtol": Quantity(1e-8, "relative tolerance of solve_ivp", units.NONE, gt=0, lt=1),
     }
     quick_settings = {"rtol": 1e-6}
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_out_of_plane_gravity = False
+    why_not = {"models_obstacles": "the constant-curvature model (seed §3.2) has no contact",
+               "models_out_of_plane_gravity": "the model is planar"}
 
     @classmethod
     def version(cls) -> str:
@@ -61,8 +70,6 @@ class ConstantCurvatureLagrangian(Backend):
         return f"scipy {scipy.__version__}"
 
     def build(self) -> None:
-        if self.scenario.obstacles:
-            raise Unsupported("the constant-curvature Lagrangian model (seed §3.2) has no contact")
         self.lagrangian = model.Lagrangian(self.scenario)
         self.t, self.y = 0.0, np.zeros(2)
 

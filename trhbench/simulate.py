@@ -116,7 +116,12 @@ class Session:
         self.cls, self.backend = cls, cls(self.scenario, parsed)
 
     def build(self) -> "Session":
-        """Build the engine's model (timed as setup) and record the t = 0 frame."""
+        """Build the engine's model (timed as setup) and record the t = 0 frame.
+
+        Raises Unsupported first where the scenario needs physics the backend declares it lacks."""
+        from trhbench.backends.base import check_supported
+
+        check_supported(self.cls, self.scenario)
         t0 = time.perf_counter()
         self.backend.build()
         self.trace.setup_s = time.perf_counter() - t0
