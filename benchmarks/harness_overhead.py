@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from trhbench import metrics, runner, spec
+from trhbench import runner, spec
 from trhbench.commands.run import execute
 from trhbench.runner import Case, Live
 
@@ -46,16 +46,11 @@ def breakdown(case: Case, launch=None) -> dict:
     """Seconds of each part of one case run through the runner's own steps; `launch` picks fork or exec."""
     t0 = time.perf_counter()
     scenario = spec.load(case.scenario)
+    ref = runner.reference_for(scenario)  # cached after the first call: not a per-case cost
     t1 = time.perf_counter()
-    if launch is not None:
-        saved, runner._can_fork = runner._can_fork, launch
-    try:
-        raw = runner._spawn(case, Live())
-    finally:
-        if launch is not None:
-            runner._can_fork = saved
+    raw = runner.spawn(case, Live(), fork=None if launch is None else launch())
     t2 = time.perf_counter()
-    record = runner._record(scenario, case, raw)
+    record = runner.record(scenario, case, raw, ref)
     t3 = time.perf_counter()
     if record["status"] != "ok":
         raise RuntimeError(f"{case}: {record['message']}")
@@ -70,7 +65,8 @@ def write_cost(records: list[dict], scenario: spec.Scenario) -> float:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        results.write(Path(tmp), records, {scenario.id: metrics.reference(scenario).to_dict()})
+        refs = {results.reference_key(scenario.id, scenario.spec_hash): runner.reference_for(scenario)}
+        results.write(Path(tmp), records, refs)
         return time.perf_counter() - t0
 
 
@@ -96,7 +92,7 @@ def long_case(folder: Path, seconds: float) -> None:
     per_frame = probe["engine_s"] / probe["frames"]  # calibrated now, on this machine's current load
     long.append(Case(str(scenario_file(folder, "long", round(max(0.1, seconds / per_frame / 100), 2))), "analytic"))
     for case in long:
-        metrics.reference(spec.load(case.scenario))  # once per scenario (cached), not a per-case cost
+        runner.reference_for(spec.load(case.scenario))  # once per scenario (cached), not a per-case cost
         for how, launch in (("forked", None), ("fresh interpreter", lambda: False)):
             b = breakdown(case, launch=launch)
             writing = write_cost([b["record"]], spec.load(case.scenario))

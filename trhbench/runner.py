@@ -150,10 +150,10 @@ def run_case(case: Case, live: Live | None = None) -> dict:
     scenario = spec.load(case.scenario)
     missing = registry.missing(case.backend)
     if missing:
-        return _record(scenario, case, {"status": "skipped", "message": f"not installed: {', '.join(missing)}"})
-    raw = _spawn(case, live or Live())
+        return record(scenario, case, {"status": "skipped", "message": f"not installed: {', '.join(missing)}"})
+    raw = spawn(case, live or Live())
     ref = reference_for(scenario, case.timeout_s, live) if raw["status"] == "ok" else None
-    return _record(scenario, case, raw, ref)
+    return record(scenario, case, raw, ref)
 
 
 DYNAMIC_BUDGET_S = 120.0  # (seconds) at most this for a dynamic reference, whatever the case timeout
@@ -239,19 +239,21 @@ def record_key(record: dict) -> str:
     return case_key(record["spec_hash"], record["backend"], record.get("settings") or {})
 
 
-def _spawn(case: Case, live: Live) -> dict:
+def spawn(case: Case, live: Live | None = None, fork: bool | None = None) -> dict:
+    """The case's raw trace dict from its own process (`fork`: from the preloaded fork server, or a
+    fresh interpreter; default: fork where possible)."""
     job = {"scenario": str(spec.resolve(case.scenario)), "backend": case.backend, "settings": case.settings,
            "quick": case.quick}
-    return _spawn_job(job, case.timeout_s, live)
+    return _spawn_job(job, case.timeout_s, live or Live(), fork)
 
 
-def _spawn_job(job: dict, timeout_s: float, live: Live) -> dict:
+def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None) -> dict:
     """Run one worker job (a case, or a reference part) in its own process with a timeout."""
     with tempfile.TemporaryDirectory(prefix="trhbench-") as tmp:
         inp, out, err = Path(tmp, "case.json"), Path(tmp, "out.json"), Path(tmp, "stderr.txt")
         inp.write_text(json.dumps(job))
         started = time.perf_counter()
-        launch = _fork if _can_fork() else _exec
+        launch = _fork if (_can_fork() if fork is None else fork) else _exec
         code = launch(timeout_s, live, (str(inp), str(out), str(err)))
         if code is None:
             return {"status": "timeout", "message": f"exceeded the {timeout_s:g} s case timeout"}
@@ -352,7 +354,8 @@ def _lost_record(case: Case, message: str) -> dict:
             "series": {}, "shape": None, "frames": None}
 
 
-def _record(scenario: spec.Scenario, case: Case, raw: dict, ref: dict | None = None) -> dict:
+def record(scenario: spec.Scenario, case: Case, raw: dict, ref: dict | None = None) -> dict:
+    """The result record of a case from its raw trace dict and the scenario's reference dict."""
     record = {
         "scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source,
         "backend": case.backend, "backend_version": raw.get("backend_version"),

@@ -147,8 +147,11 @@ class Session:
     def close(self) -> Trace:
         """Close the engine; returns the trace with the backend's notes and extra metrics."""
         self.trace.notes = list(self.backend.notes)
-        if hasattr(self.backend, "extra_metrics"):
-            self.trace.extra_metrics = dict(self.backend.extra_metrics())
+        if hasattr(self.backend, "extra_metrics") and self.trace.frames:  # only a built model has them
+            try:
+                self.trace.extra_metrics = dict(self.backend.extra_metrics())
+            except Exception:  # a metric the engine cannot give must not hide the case's own outcome
+                pass
         try:
             self.backend.close()
         except Exception:  # an engine that cannot close cleanly must not lose the trace
