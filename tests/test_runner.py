@@ -70,7 +70,7 @@ def test_strict_exit_status_reports_failures(run_dir, tmp_path):
     scen = run_dir[0] / "short.toml"
     proc = bench("run", "--scenario", str(scen), "--backend", "raises", "--strict", "--out", str(tmp_path))
     assert proc.returncode == 1
-    proc = bench("run", "--scenario", str(scen), "--backend", "straight", "--strict", "--out", str(tmp_path))
+    proc = bench("run", "--scenario", str(scen), "--backend", "straight", "--strict", "--out", str(tmp_path), "--force")
     assert proc.returncode == 0
 
 

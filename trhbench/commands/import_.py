@@ -1,6 +1,7 @@
 """`bench import FILE --tool T --scenario NAME --into DIR`: results computed elsewhere join a run."""
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -17,21 +18,28 @@ def add_parser(sub) -> None:
     p.add_argument("--into", required=True, metavar="DIR", help="run directory (created if missing)")
 
 
-def score(record: dict, scenario: spec.Scenario) -> None:
-    """Metrics of an imported record when its last row is at the scenario's final load."""
+def score(record: dict, scenario: spec.Scenario, ref: dict) -> None:
+    """Metrics of an imported record against the reference `ref`, when its last row is at the scenario's final load."""
+    from trhbench.reference import Reference
+
     series = record["series"]
     final_p = Actuation(scenario).supply_pressure(scenario.simulation.duration)
     last_p = series["pressure_pa"][-1]
     if abs(last_p - final_p) > 0.01 * max(abs(final_p), 1.0):
         record["notes"].append(f"not scored: the last row is at {last_p:g} Pa, the scenario ends at {final_p:g} Pa")
         return
-    shape = record.get("shape") or {}
-    force = series["contact_force_n"][-1]
-    final = {"x_m": shape.get("x_m", []), "z_m": shape.get("z_m", []),
-             "tip_angle_rad": series["tip_angle_deg"][-1] * 3.141592653589793 / 180,
-             "contact_force_n": None if force is None else [force, 0.0, 0.0]}
     timing = {"wall_s": None, "setup_s": None, "sim_time_s": scenario.simulation.duration, "steps": None}
-    record["metrics"] = metrics.compute(scenario, final, timing)
+    record["metrics"] = metrics.compute(scenario, _frames(record), timing, Reference(ref))
+
+
+def _frames(record: dict) -> list[dict]:
+    """The imported rows as the runner's frames: tip angle and force per row, the centreline on the last."""
+    series, shape = record["series"], record.get("shape") or {}
+    frames = [{"t_s": t, "tip_angle_rad": math.radians(a), "x_m": [], "z_m": [],
+               "contact_force_n": None if f is None else [f, 0.0, 0.0]}
+              for t, a, f in zip(series["t_s"], series["tip_angle_deg"], series["contact_force_n"])]
+    frames[-1].update(x_m=shape.get("x_m", []), z_m=shape.get("z_m", []))
+    return frames
 
 
 def main(args) -> int:
@@ -45,13 +53,13 @@ def main(args) -> int:
     except (spec.SpecError, importer.CsvFormatError, OSError, ValueError) as exc:
         print(_one_line(exc), file=sys.stderr)
         return 2
-    for record in records:
-        score(record, scenario)
-    same = (records[0]["backend"], scenario.id, scenario.spec_hash)
-    doc["records"] = [r for r in doc["records"] if (r["backend"], r["scenario"], r.get("spec_hash")) != same] + records
     key = results.reference_key(scenario.id, scenario.spec_hash)
     if key not in doc["references"]:
         doc["references"].update(references_for([scenario]))
+    for record in records:
+        score(record, scenario, doc["references"][key])
+    same = (records[0]["backend"], scenario.id, scenario.spec_hash)
+    doc["records"] = [r for r in doc["records"] if (r["backend"], r["scenario"], r.get("spec_hash")) != same] + records
     doc["manifest"].setdefault("imports", []).append(
         {"file": str(args.file), "tool": args.tool, "scenario": scenario.id, "sha256": records[0]["settings"]["sha256"]})
     results.atomic_write(run_dir / "results.json", results.dumps(doc, indent=1))
