@@ -318,7 +318,19 @@ def _has_contact(scenario, reference: dict, records: list[dict]) -> bool:
 
 
 def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=100)
+    """Write a PNG atomically (temporary file, then rename): an interrupted report leaves no half image."""
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, dpi=100, format="png")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path
 
 
