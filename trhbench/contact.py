@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import solve_banded
 
-from trhbench import model
+from trhbench import physics
+from trhbench.actuation import Actuation
 from trhbench.spec import Scenario
 from trhbench.torque import ModelRangeError
 
@@ -93,13 +94,13 @@ class DiscreteRod:
             raise ModelRangeError("the planar reference needs gravity in the x–z plane")
         self.scenario, self.n, self.ds = scenario, n_segments, 1.0 / n_segments
         self.L, self.EI = f.length, f.bending_stiffness
-        self.act = model.Actuation(scenario)
-        w = model.net_weight_per_length(scenario)
+        self.act = Actuation(scenario)
+        w = physics.net_weight_per_length(scenario)
         self.q = np.array([w[0], -w[2]]) * self.L**3 / self.EI  # scaled (u, v) load per length
         self.lever = 1.0 - (np.arange(self.n) + 0.5) * self.ds  # length beyond each midpoint
         self.radius = f.thickness / 2 / self.L
-        self.boxes = [(x0 / self.L, x1 / self.L, -z1 / self.L, -z0 / self.L, i)
-                      for x0, x1, z0, z1, i in model._boxes(scenario)]
+        self.boxes = [(b.x_lo / self.L, b.x_hi / self.L, -b.z_hi / self.L, -b.z_lo / self.L, b.index)
+                      for b in physics.in_plane_boxes(scenario)]
         self.K = self._stiffness()
 
     def _stiffness(self):
@@ -368,7 +369,7 @@ class ContactPath:
         self.state = State(np.zeros(n_segments), 0.0)
         self.load, self.solves = None, 0
 
-    def step(self, t: float) -> model.Shape:
+    def step(self, t: float) -> physics.Shape:
         """Equilibrium at the load of time t [s], continued from the previous step."""
         start = self.load or (t, 0.0)  # the first step ramps its load up from the straight, unloaded rod
         self.state = self._advance(start, (t, 1.0), self.state, 0)
@@ -386,13 +387,13 @@ class ContactPath:
         mid = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2)
         return self._advance(mid, hi, self._advance(lo, mid, state, depth + 1), depth + 1)
 
-    def shape(self) -> model.Shape:
-        """The current equilibrium as a model.Shape (nodes, node curvatures, net contact force)."""
+    def shape(self) -> physics.Shape:
+        """The current equilibrium as a physics.Shape (nodes, node curvatures, net contact force)."""
         rod, st = self.rod, self.state
         frame = rod.frame(st.phi)
         _check_self_contact(rod, frame[2])
         mu = rod.mu(self.load, st.theta)[0]
-        return model.Shape(np.linspace(0, rod.L, rod.n + 1), frame[2][:, 0] * rod.L, -frame[2][:, 1] * rod.L,
+        return physics.Shape(np.linspace(0, rod.L, rod.n + 1), frame[2][:, 0] * rod.L, -frame[2][:, 1] * rod.L,
                            _node_curvature(rod, st.phi, mu) / rod.L, st.theta,
                            self.contact_force(frame), _describe(rod, st.active, frame))
 
@@ -451,9 +452,9 @@ def _describe(rod, active, frame) -> str:
     return f"frictionless contact (discrete elastica, N = {rod.n}): " + "; ".join(text)
 
 
-def equilibrium(scenario: Scenario, t: float, n_segments: int = 200, n_path: int = 40) -> model.Shape:
+def equilibrium(scenario: Scenario, t: float, n_segments: int = 200, n_path: int = 40) -> physics.Shape:
     """Static equilibrium at the load of time t [s] along the same load path as model.equilibrium."""
-    knots = [k for k in model._schedule_knots(scenario) if k < t]
+    knots = [k for k in physics.schedule_knots(scenario) if k < t]
     path = ContactPath(scenario, n_segments)
     for ti in np.union1d(np.linspace(0.0, t, n_path + 1), knots):
         shape = path.step(float(ti))

@@ -13,6 +13,28 @@ import numpy as np
 
 from trhbench.spec import Scenario
 
+# ----------------------------------------------------------------------------- finger state
+
+
+@dataclass
+class Shape:
+    """Equilibrium centreline: arclength s [m], x, z [m], curvature [1/m] (positive curls toward -z)."""
+
+    s: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+    curvature: np.ndarray
+    tip_angle: float  # [rad]
+    contact_force: np.ndarray  # (3,) net force of the finger on the obstacles [N]
+    contact: str  # "none" or a description of the contact the reference assumed
+
+
+def schedule_knots(scenario: Scenario) -> list[float]:
+    """Times [s] of the actuator schedule's knots (where the load path has a kink)."""
+    act = scenario.actuator
+    return list((act.pressure or act.moment)[0])
+
+
 # ----------------------------------------------------------------------------- fluid loads
 
 
