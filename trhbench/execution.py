@@ -23,7 +23,7 @@ import time
 from contextlib import closing, contextmanager
 from pathlib import Path
 
-from trhbench import metrics, results, spec
+from trhbench import results, spec
 from trhbench.runner import Case, case_key, iter_cases, record_key, resolved_settings
 
 JOURNAL = "records.partial.jsonl"  # one finished record per line, removed once results.json is complete
@@ -192,11 +192,9 @@ def unique_cases(cases: list[Case]) -> list[Case]:
 
 def references_for(scenarios: list[spec.Scenario], timeout_s: float = 600.0) -> dict:
     """The reference of each scenario, keyed by `results.reference_key(id, spec_hash)`: one per (id, spec_hash)."""
-    from trhbench import runner
+    from trhbench.runner import reference_for  # isolated, with the case timeout, cached, never raising
 
-    guarded = getattr(runner, "reference_for", None)  # isolated, cached, never raising, where the runner has it
-    compute = (lambda s: guarded(s, timeout_s)) if guarded else (lambda s: metrics.reference(s).to_dict())
-    return {results.reference_key(s.id, s.spec_hash): compute(s) for s in scenarios}
+    return {results.reference_key(s.id, s.spec_hash): reference_for(s, timeout_s) for s in scenarios}
 
 
 # --- running -------------------------------------------------------------------------------------
