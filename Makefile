@@ -22,7 +22,7 @@ bench: setup
 	$(BIN)/bench report runs/latest
 
 quick: setup
-	$(BIN)/bench run --all --quick --out runs/quick
+	$(BIN)/bench run --all --quick --force --out runs/quick
 
 test: setup
 	$(BIN)/python -m pytest -q

@@ -13,9 +13,11 @@ import pytest
 
 from trhbench import cli
 from trhbench.backends import registry
+from trhbench.metrics.registry import METRICS, TIMING as TIMING_KIND
 from trhbench.runner import Case, run_cases
 
-TIMING = {"wall_s", "setup_s", "realtime_factor"}  # measured, not computed: differ run to run
+# measured, not computed: they differ run to run (steps and simulated time do not)
+TIMING = {m.name for m in METRICS.values() if m.kind == TIMING_KIND} - {"steps", "sim_time_s"}
 SHORT = 'id = "short-v1"\n[actuator]\npressure = "30 kPa"\n[simulation]\nduration = "0.1 s"\noutput_interval = "0.05 s"\n'
 # The determinism case: a block the tip reaches within 0.1 s, so that contact is part of it.
 SHORT_BOX = SHORT.replace('short-v1', 'short_box-v1') + """

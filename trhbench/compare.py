@@ -9,10 +9,11 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-# metric: (absolute floor, higher is better)
-ACCURACY = {"tip_angle_error_pct": (0.1, False), "curvature_error_rel": (0.005, False),
-            "tip_position_error_rel": (0.001, False), "contact_force_error_pct": (0.5, False)}
-TIMING = {"wall_s": (0.01, False), "setup_s": (0.05, False), "realtime_factor": (0.0, True)}
+from trhbench.metrics.registry import METRICS, TIMING as TIMING_KIND, accuracy_metrics, magnitude
+
+# From the metric registry: every error metric, and the timings with a better direction
+ACCURACY = {m.name: m for m in accuracy_metrics()}
+TIMING = {m.name: m for m in METRICS.values() if m.kind == TIMING_KIND and m.better is not None}
 
 
 @dataclass
@@ -58,16 +59,15 @@ def _label(key: tuple, record: dict, several: bool) -> str:
     return f"{key[0]} x {key[2]}" + (f" [{settings}]" if several else "")
 
 
-def _compare_value(case, metric, old, new, floor, higher_better, threshold) -> Row:
+def _compare_value(case, metric, old, new, threshold) -> Row:
+    """A regression grows the value's badness (`registry.magnitude`) past `threshold` (relative) and
+    past the metric's absolute floor."""
     if old is None or new is None:
-        return Row(case, metric, old, new, None, old is not None and new is None)
-    a, b = (abs(old), abs(new)) if metric in ACCURACY else (old, new)
-    ratio = b / a if a else None
-    if higher_better:
-        regressed = b < a * (1 - threshold) and a - b > floor
-    else:
-        regressed = b > a * (1 + threshold) and b - a > floor
-    return Row(case, metric, old, new, ratio, regressed)
+        return Row(case, metric.name, old, new, None, old is not None and new is None)
+    a, b = magnitude(metric, old), magnitude(metric, new)
+    ratio = abs(new) / abs(old) if old else None
+    regressed = b > a + abs(a) * threshold and b - a > metric.floor
+    return Row(case, metric.name, old, new, ratio, regressed)
 
 
 def compare(old_doc: dict, new_doc: dict, threshold: float = 0.05, timings: bool = False) -> list[Row]:
@@ -118,10 +118,10 @@ def _case_rows(case: str, old: dict, new: dict, metrics: dict, threshold: float)
         rows.append(Row(case, "status", old["status"], new["status"], None, old["status"] == "ok"))
     if (old.get("settings") or {}) != (new.get("settings") or {}):
         rows.append(Row(case, "settings", old.get("settings"), new.get("settings"), None, False))
-    for metric, (floor, higher) in metrics.items():
-        o, n = (old.get("metrics") or {}).get(metric), (new.get("metrics") or {}).get(metric)
+    for name, metric in metrics.items():
+        o, n = (old.get("metrics") or {}).get(name), (new.get("metrics") or {}).get(name)
         if o is not None or n is not None:
-            rows.append(_compare_value(case, metric, o, n, floor, higher, threshold))
+            rows.append(_compare_value(case, metric, o, n, threshold))
     return rows
 
 
