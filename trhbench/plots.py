@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from trhbench import results, spec
 from trhbench.backends import registry
 
@@ -190,8 +192,34 @@ def tip_angle_figure(scenario_id: str, records: list[dict], reference: dict, col
             ax.plot(series["t_s"], series["tip_angle_deg"], color=colors[r["backend"]], lw=1.8, label=r["backend"])
     ref = reference.get("tip_angle_deg")
     if ref is not None:
-        ax.axhline(ref, color=REFERENCE_COLOR, ls="--", lw=1.5, label=f"reference, final load ({ref:.1f}°)")
+        ax.axhline(ref, color="#777777", ls="--", lw=1.2, label=f"static reference, final load ({ref:.1f}°)")
+    dyn = reference.get("dynamic") or {}
+    if dyn.get("t_s"):  # drawn on top, thin, so engines that agree with it do not hide it
+        ax.plot(dyn["t_s"], dyn["tip_angle_deg"], color=REFERENCE_COLOR, ls="-.", lw=1.3, zorder=5,
+                label=f"dynamic reference (±{dyn.get('error_deg', 0):.1g}°)")
     ax.set(xlabel="time t [s]", ylabel="tip angle [deg] (toward −z)", title=f"{scenario_id}: tip angle")
+    ax.grid(alpha=0.3)
+    _legend(ax, loc="best", outside=True)
+    _not_shown_note(ax, records)
+    return fig
+
+
+def trajectory_error_figure(scenario_id: str, records: list[dict], reference: dict, colors: dict):
+    """Tip angle minus the dynamic reference [deg] over time per ok record (None without one)."""
+    dyn = reference.get("dynamic") or {}
+    if not dyn.get("t_s"):
+        return None
+    fig = _figure()
+    ax = fig.add_subplot()
+    for r in records:
+        series = r.get("series") or {}
+        if r["status"] == "ok" and series.get("t_s"):
+            ref = np.interp(series["t_s"], dyn["t_s"], dyn["tip_angle_deg"])
+            ax.plot(series["t_s"], np.asarray(series["tip_angle_deg"]) - ref, color=colors[r["backend"]], lw=1.6,
+                    label=r["backend"])
+    ax.axhline(0.0, color=REFERENCE_COLOR, lw=1.0)
+    ax.set(xlabel="time t [s]", ylabel="tip angle − dynamic reference [deg]",
+           title=f"{scenario_id}: trajectory error (reference's own error ±{dyn.get('error_deg', 0):.1g}°)")
     ax.grid(alpha=0.3)
     _legend(ax, loc="best", outside=True)
     _not_shown_note(ax, records)
@@ -235,12 +263,24 @@ def _load_axis(series: dict, scenario) -> tuple[list[float], str]:
     return list(series["t_s"]), "time t [s]"
 
 
+ERROR_VIEWS = (("tip_angle_error_pct", "|final tip angle error| vs static reference [%]", "rest state"),
+               ("traj_rms_error_pct", "trajectory RMS error vs dynamic reference [%]", "motion"))
+
+
 def error_rtf_figure(doc: dict, colors: dict):
-    """|tip angle error| [%] against real-time factor (both log): colour = backend, marker = scenario."""
-    fig = _figure(8.0, 4.5)
-    ax = fig.add_subplot()
+    """Errors [%] against real-time factor (both log), rest state and motion side by side:
+    colour = backend, marker = scenario."""
+    fig = _figure(13.0, 4.8)
     scenarios = scenario_order(doc)
-    points = [p for p in (_error_rtf_point(r) for r in doc["records"]) if p]
+    axes = fig.subplots(1, 2, sharex=True)
+    for ax, (key, label, view) in zip(axes, ERROR_VIEWS):
+        _error_rtf_panel(ax, doc, colors, scenarios, key, label, view)
+    _error_rtf_legends(axes[-1], doc, colors, scenarios)
+    return fig
+
+
+def _error_rtf_panel(ax, doc, colors, scenarios, key: str, label: str, view: str) -> None:
+    points = [p for p in (_error_rtf_point(r, key) for r in doc["records"]) if p]
     for r, rtf, err in points:
         marker = MARKERS[scenarios.index(scenario_label(doc, r)) % len(MARKERS)]
         ax.plot(rtf, err, marker=marker, ms=8, ls="none", color=colors[r["backend"]],
@@ -249,13 +289,10 @@ def error_rtf_figure(doc: dict, colors: dict):
     ax.axhline(ERROR_FLOOR_PCT, color="#cccccc", ls="-", lw=0.8)
     rtfs, errs = [p[1] for p in points] + [1.0], [p[2] for p in points] + [ERROR_FLOOR_PCT * 10]
     ax.set(xscale="log", yscale="log", xlim=(min(rtfs) / 10, max(rtfs) * 10), ylim=(ERROR_FLOOR_PCT / 2, max(errs) * 5),
-           xlabel="real-time factor (simulated time / stepping wall time; dotted: real time)",
-           ylabel="|tip angle error| vs reference [%]",
-           title=f"accuracy vs speed (errors below {ERROR_FLOOR_PCT:g} % drawn on the grey line)")
+           xlabel="real-time factor (simulated time / stepping wall time; dotted: real time)", ylabel=label,
+           title=f"{view}: accuracy vs speed (below {ERROR_FLOOR_PCT:g} % on the grey line)")
     ax.grid(alpha=0.3, which="both")
     _plain_log_labels(ax)
-    _error_rtf_legends(ax, doc, colors, scenarios)
-    return fig
 
 
 def _plain_log_labels(ax) -> None:
@@ -267,10 +304,10 @@ def _plain_log_labels(ax) -> None:
         axis.set_minor_formatter(NullFormatter())
 
 
-def _error_rtf_point(record: dict):
-    """(record, real-time factor, |tip angle error| [%] floored) of an ok record, or None."""
+def _error_rtf_point(record: dict, key: str = "tip_angle_error_pct"):
+    """(record, real-time factor, |error| [%] floored) of an ok record with metric `key`, or None."""
     m = record.get("metrics") or {}
-    rtf, err = m.get("realtime_factor"), m.get("tip_angle_error_pct")
+    rtf, err = m.get("realtime_factor"), m.get(key)
     if record["status"] != "ok" or err is None or not rtf or not math.isfinite(rtf) or rtf <= 0:
         return None
     return record, rtf, max(abs(err), ERROR_FLOOR_PCT)
@@ -303,6 +340,9 @@ def write_all(doc: dict, run_dir) -> list[Path]:
         scenario, name = load_scenario(records), file_stem(sid)
         paths.append(_save(shape_figure(sid, records, ref, colors, scenario), out / f"shape_{name}.png"))
         paths.append(_save(tip_angle_figure(sid, records, ref, colors), out / f"tip_angle_{name}.png"))
+        figure = trajectory_error_figure(sid, records, ref, colors)
+        if figure is not None:
+            paths.append(_save(figure, out / f"trajectory_error_{name}.png"))
         if _has_contact(scenario, ref, records):
             figure = contact_force_figure(sid, records, ref, colors, scenario)
             paths.append(_save(figure, out / f"contact_force_{name}.png"))
