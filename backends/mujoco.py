@@ -22,6 +22,7 @@ STIFF = "0.99 0.9999 0.001"  # solimp of the edge constraints: impedance near 1,
 # (ring-down, n = 8-16, dt 0.5-1 ms: 2.8-3.1): the 1-D flex damping law is not documented.
 ROD_DAMPING_GAIN = 3.0
 CONTACT_TIMECONST = 5e-3  # (seconds) stiffer contacts chattered on the cube (measured, docs/backends/mujoco.md)
+GAUSS = np.polynomial.legendre.leggauss(3)  # chain drag quadrature along a link (nodes, weights on [-1, 1])
 
 
 def _contact_softness(dt: float) -> str:
@@ -40,14 +41,6 @@ def _obstacles_xml(scenario, dt: float) -> str:
                    f'conaffinity="1" condim="{condim}" friction="{ob.friction:.9g} 0 0" {_contact_softness(dt)} '
                    'rgba=".6 .6 .7 1"/>')
     return "\n".join(out)
-
-
-def _fluid_option(scenario, enabled: bool) -> str:
-    """`<option>` fluid attributes: MuJoCo's fluid model runs only when both are > 0."""
-    env = scenario.environment
-    if not enabled:
-        return ""
-    return f'density="{env.fluid_density:.9g}" viscosity="{env.fluid_viscosity:.9g}"'
 
 
 def _spectral_radius(omega, zeta, dt: float) -> float:
@@ -304,10 +297,11 @@ class MujocoChain(_Mujoco):
 
     n joints sit at s = (i + 1/2) l, l = L/n, each with stiffness EI/l and damping c/l; the first
     half link [0, l/2] is the clamp, the last link is half as long. A uniform internal moment is a
-    torque M on every joint. Contact: capsules of radius thickness/2. Fluid: MuJoCo's ellipsoid
-    model on a box of the strip's size per link (blunt drag 2 C_D / pi, angular drag matched to the
-    exact quadratic drag of a rotating strip, no lift terms), plus buoyancy via gravcomp and added
-    mass as body mass with a lagged tangential correction.
+    torque M on every joint. Contact: capsules of radius thickness/2. Fluid: the shared physics'
+    quadratic drag on the local normal velocity, 3-point Gauss along each link, applied by hand
+    (MuJoCo's ellipsoid model drags a link on its centre velocity and spin separately, which is not
+    the strip's drag, and adds gyroscopic terms of its own ellipsoid's virtual mass); buoyancy via
+    gravcomp; added mass as body mass with a lagged tangential correction.
     """
 
     settings_schema = {
@@ -334,12 +328,12 @@ class MujocoChain(_Mujoco):
             close += "</body>"
         sensors = "".join(f'<accelerometer site="c{i}"/>' for i in range(n)) if self.fluid else ""
         return f"""<mujoco><option timestep="{s['dt']:.9g}" integrator="{s['integrator']}" solver="{s['solver']}"
-  gravity="{g}" {_fluid_option(sc, self.fluid)}/>
+  gravity="{g}"/>
 <worldbody>{_obstacles_xml(sc, s["dt"])}
 {body}{close}</worldbody><sensor>{sensors}</sensor></mujoco>"""
 
     def _link_xml(self, i: int, ln: float, offset: float) -> str:
-        """Body i at its joint, `offset` [m] along the parent link; its capsule, fluid box and inertia."""
+        """Body i at its joint, `offset` [m] along the parent link; its capsule and inertia."""
         f, sc = self.scenario.finger, self.scenario
         mass = (f.mass_per_length + self.m_a) * ln
         # the added mass as a line mass m_a ln along the link (a consistent inertia, A + B >= C for any
@@ -349,18 +343,12 @@ class MujocoChain(_Mujoco):
         ixx = f.mass_per_length * ln * (f.width**2 + f.thickness**2) / 12
         izz = f.mass_per_length * ln * (ln**2 + f.width**2) / 12 + rot_added
         buoy = (self.m_a + sc.environment.fluid_density * f.area) / (f.mass_per_length + self.m_a)
-        fluid = ""
-        if self.fluid:
-            coef = f"{2 * sc.environment.drag_coefficient / math.pi:.9g} 0 {self.angular_coef(ln):.9g} 0 0"
-            fluid = (f'<geom type="box" size="{ln / 2:.9g} {f.width / 2:.9g} {f.thickness / 2:.9g}" '
-                     f'pos="{ln / 2:.9g} 0 0" contype="0" conaffinity="0" mass="0" group="3" '
-                     f'fluidshape="ellipsoid" fluidcoef="{coef}"/>')
         return f"""<body name="link{i}" pos="{offset:.9g} 0 0" gravcomp="{buoy:.9g}">
  <joint name="j{i}" type="hinge" axis="0 1 0" stiffness="{f.bending_stiffness / self.l:.9g}"
   damping="{f.bending_viscosity / self.l:.9g}"/>
  <inertial pos="{ln / 2:.9g} 0 0" mass="{mass:.9g}" diaginertia="{ixx:.9g} {iyy:.9g} {izz:.9g}"/>
  <geom type="capsule" fromto="0 0 0 {ln:.9g} 0 0" size="{f.thickness / 2:.9g}" contype="1" conaffinity="0"
-  condim="1" friction="0 0 0" mass="0" {_contact_softness(self.settings["dt"])}/>{fluid}
+  condim="1" friction="0 0 0" mass="0" {_contact_softness(self.settings["dt"])}/>
  <site name="c{i}" pos="{ln / 2:.9g} 0 0"/>
 """
 
@@ -372,6 +360,10 @@ class MujocoChain(_Mujoco):
         self.xfrc, self.tangent = d.xfrc_applied[b0:b0 + n, :3], d.xmat[b0:b0 + n, 0::3]  # link x axes
         self.acc = d.sensordata.reshape(-1, 3)
         self.added = self.m_a * self.lengths
+        self.qvel, self.xtrq = d.qvel, d.xfrc_applied[b0:b0 + n, 3:]
+        half = self.lengths[:, None] / 2
+        self.gauss_s, self.gauss_w = half * (1 + GAUSS[0]), half * GAUSS[1]  # from each joint [m], weights [m]
+        self.drag_k = physics.drag_factor(self.scenario)  # [kg/m^2]
 
     def stable_timestep(self) -> None:
         """Halve dt until every joint mode is stable: implicitfast integrates the joint damping
@@ -392,21 +384,6 @@ class MujocoChain(_Mujoco):
             self.notes.append(f"dt reduced from {base:g} s to {dt:g} s: the stiffest joint mode "
                               f"({omega.max():.4g} rad/s) is unstable with explicit springs at {base:g} s")
 
-    def angular_coef(self, ln: float) -> float:
-        """MuJoCo angular-drag coefficient giving the exact quadratic drag torque of a strip of length
-        ln [m] spinning about its centre: C_D rho b |w| w ln^4 / 64, calibrated on a one-body model."""
-        f, env, mj = self.scenario.finger, self.scenario.environment, self.mj
-        probe = mj.MjModel.from_xml_string(
-            f'<mujoco><option density="{env.fluid_density:.9g}" viscosity="1e-12" gravity="0 0 0"/><worldbody><body>'
-            f'<joint type="hinge" axis="0 1 0"/><geom type="box" size="{ln / 2:.9g} {f.width / 2:.9g} '
-            f'{f.thickness / 2:.9g}" fluidshape="ellipsoid" fluidcoef="0 0 1 0 0" mass="1"/></body>'
-            '</worldbody></mujoco>')
-        data = mj.MjData(probe)
-        data.qvel[0] = 1.0
-        mj.mj_forward(probe, data)
-        exact = physics.drag_factor(self.scenario) * ln**4 / 32  # k int |s|^3 ds over the link, per |w| w
-        return exact / -data.qfrc_fluid[0]
-
     def setup(self) -> None:
         m, n = self.model, self.n
         self.stable_timestep()
@@ -414,9 +391,9 @@ class MujocoChain(_Mujoco):
         self.gravity = np.asarray(m.opt.gravity).copy()
         self.views(n)
         if self.fluid:
-            self.notes.append("fluid: MuJoCo ellipsoid model (blunt drag 2 C_D/pi on the projected ellipse, "
-                              "angular drag matched to the strip, lift off, its linear viscous term kept); "
-                              "buoyancy by gravcomp; added mass as body mass with a lagged tangential correction")
+            self.notes.append("fluid: quadratic drag on the local normal velocity (3-point Gauss per link) "
+                              "applied by hand, MuJoCo's fluid model off; buoyancy by gravcomp; added mass as "
+                              "body mass with a lagged tangential correction")
 
     def tip_angle(self) -> float:
         """Tip angle [rad]: the sum of the hinge angles (positive about +y curls toward -z)."""
@@ -427,6 +404,26 @@ class MujocoChain(_Mujoco):
         self.qfrc.fill(self.act.moment(t, theta))
         if self.fluid:
             self.added_mass_correction()
+            self.fluid_loads()
+
+    def fluid_loads(self) -> None:
+        """Add the drag to the link loads, from the current joint state: force at each link centre
+        and torque about it [N, N*m], world frame.
+
+        Planar chain: link k turns by phi_k = q_0 + ... + q_k about +y, tangent t = (cos, -sin) and
+        normal n = dt/dphi = (-sin, -cos) in (x, z); a point s along the link from its joint moves
+        with V_k + s w_k n, V_k the joint's velocity. Drag per length -k |v_n| v_n n at 3 Gauss points.
+        """
+        phi, w = np.cumsum(self.qpos), np.cumsum(self.qvel)
+        c, s = np.cos(phi), np.sin(phi)
+        step = self.lengths * w * -s, self.lengths * w * -c  # joint-to-joint velocity increments (x, z)
+        vx, vz = np.cumsum(step[0]) - step[0], np.cumsum(step[1]) - step[1]  # joint velocities V_k
+        vn = (-s * vx - c * vz)[:, None] + w[:, None] * self.gauss_s
+        f = -self.drag_k * np.abs(vn) * vn * self.gauss_w  # (n, 3) [N] along n
+        fn = f.sum(axis=1)
+        self.xfrc[:, 0] -= fn * s
+        self.xfrc[:, 2] -= fn * c
+        self.xtrq[:, 1] = (f * (self.gauss_s - self.lengths[:, None] / 2)).sum(axis=1)
 
     def added_mass_correction(self) -> None:
         """Lagged force m_a ln (a.t) t at each link centre: added mass acts on the normal only.
