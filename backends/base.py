@@ -6,6 +6,8 @@ computed in `trhbench.metrics` the same way for all backends.
 from __future__ import annotations
 
 import functools
+import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,12 +44,65 @@ class Observation:
     curvature_1pm: np.ndarray | None = None
 
 
+class EngineClock:
+    """Wall time spent inside the engine's own calls [s] (perf_counter): `with clock:` around each.
+
+    `with clock.outside():` inside a timed call (a Python callback the engine makes, e.g. Exudyn's
+    pre-step function) takes that part back out. A `with` costs about 1 us, so per-step loops of
+    fast engines time each call with a perf_counter pair in locals (~0.3 us) and add the sum to `s`.
+    """
+
+    __slots__ = ("s", "_t0")
+
+    def __init__(self):
+        self.s, self._t0 = 0.0, 0.0
+
+    def __enter__(self) -> "EngineClock":
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.s += time.perf_counter() - self._t0
+
+    def outside(self) -> "_Outside":
+        """A new reusable context whose wall time is subtracted from `s` (adapter code called from the engine)."""
+        return _Outside(self)
+
+
+class _Outside:
+    """Subtracts its own wall time from an EngineClock (reusable, not re-entrant)."""
+
+    __slots__ = ("clock", "_t0")
+
+    def __init__(self, clock: EngineClock):
+        self.clock, self._t0 = clock, 0.0
+
+    def __enter__(self) -> "_Outside":
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.clock.s -= time.perf_counter() - self._t0
+
+
+def fit_step(dt_s: float, interval_s: float) -> float:
+    """The step to take [s]: `dt_s` where it divides the output interval `interval_s` (to 1e-9),
+    else interval_s / n, the largest such step below dt_s, so that every output time is a step."""
+    n = interval_s / dt_s
+    if abs(n - round(n)) <= 1e-9 * n and round(n) >= 1:
+        return dt_s  # unchanged to the bit: results of fitting steps stay identical
+    return interval_s / math.ceil(n - 1e-9)
+
+
 class Backend:
     """Base class: subclasses set `requires`, `settings_schema`, `quick_settings`, their capabilities
     (`models_*`, `reports_contact_force`, `quasi_static`) and override the hooks.
 
     `settings` arrive parsed (SI floats) with defaults filled in. `steps` counts engine steps;
-    `notes` collects modelling choices and estimates that the result must carry.
+    `notes` collects modelling choices and estimates that the result must carry. `engine` (an
+    EngineClock) times the engine's own step calls, which each backend wraps: `with self.engine:`;
+    `engine_s` is its total [s], the rest of `advance()` is adapter time. `step_s` is the fixed
+    step a time-stepping backend takes [s] (None otherwise); `fitted_step` sets it.
 
     Capabilities: True (modelled), False (not modelled: a scenario that needs it is `unsupported`,
     see `unsupported_reason`), None (not declared: the backend decides in build()). `why_not` maps a
@@ -78,6 +133,37 @@ class Backend:
         self.settings = settings
         self.steps = 0
         self.notes: list[str] = []
+        self.engine = EngineClock()
+        self.step_s: float | None = None
+
+    @property
+    def engine_s(self) -> float:
+        """Wall time inside the engine's own calls so far [s]."""
+        return self.engine.s
+
+    def note_adapter_physics(self, what: str) -> None:
+        """The one note saying which physics trhbench computes itself because the engine lacks it."""
+        self.notes.append(f"computed by trhbench, not the engine: {what} (adapter time, outside engine_s)")
+
+    def adapter_callback(self, fn):
+        """`fn` for the engine to call back (user functions inside its solve), its time counted as adapter."""
+        outside = self.engine.outside()
+
+        @functools.wraps(fn)
+        def timed(*args):
+            with outside:
+                return fn(*args)
+
+        return timed
+
+    def fitted_step(self, dt_s: float, what: str = "dt") -> float:
+        """`fit_step(dt_s, output interval)` [s], kept as `step_s`; a changed step gets a note."""
+        interval = self.scenario.simulation.output_interval
+        self.step_s = fit_step(dt_s, interval)
+        if self.step_s != dt_s:
+            self.notes.append(f"{what} shortened from {dt_s:.4g} s to {self.step_s:.4g} s: a whole number of "
+                              f"steps per output interval ({interval:g} s)")
+        return self.step_s
 
     @classmethod
     def version(cls) -> str:

@@ -87,6 +87,11 @@ def _rtf(ctx) -> float | None:
     return ctx.timing["sim_time_s"] / wall if wall > 0 else None
 
 
+def _engine_share(ctx) -> float | None:
+    wall, engine = ctx.timing.get("wall_s") or 0.0, ctx.timing.get("engine_s")
+    return min(1.0, engine / wall) if engine is not None and wall > 0 else None  # clamp: clock rounding only
+
+
 def _series(fn):
     """A time-series metric: fn(t, engine_deg, reference_deg), None without a dynamic reference."""
     def compute(ctx):
@@ -144,6 +149,13 @@ _ALL = [
     Metric("steps", "1", TIMING, None, "{:d}", 0.0, "engine steps taken", lambda ctx: ctx.timing["steps"]),
     Metric("realtime_factor", "1", TIMING, "higher", "{:.3g}", 0.0,
            "simulated time / wall_s; of one run on one machine: compare ratios within a run", _rtf, label="RTF"),
+    Metric("engine_s", "s", TIMING, None, "{:.3g}", 0.01,
+           "wall time (perf_counter) inside the engine's own step calls (mj_step, stepSimulation, space.step, "
+           "the solver, the kernels); wall_s minus it is trhbench's adapter code around them",
+           lambda ctx: ctx.timing.get("engine_s")),
+    Metric("engine_share", "1", TIMING, "higher", "{:.2f}", 0.05,
+           "engine_s / wall_s: the share of the stepping time that measures the engine rather than trhbench's "
+           "per-step Python (loads, state reads, joint-space solves)", _engine_share, label="engine share"),
 ]
 METRICS: dict[str, Metric] = {m.name: m for m in _ALL}
 METRIC_NAMES = tuple(METRICS)
@@ -152,7 +164,7 @@ METRIC_NAMES = tuple(METRICS)
 def compute(scenario, frames: list[dict], timing: dict, reference) -> dict:
     """Every registered metric of a finished case (None where it does not apply).
 
-    frames : the trace's frames (`Trace.frames`); timing : {wall_s, setup_s, sim_time_s, steps}
+    frames : the trace's frames (`Trace.frames`); timing : {wall_s, setup_s, sim_time_s, steps, engine_s}
     reference : a `trhbench.reference.Reference`
     """
     ctx = Context(scenario, frames, timing, reference)

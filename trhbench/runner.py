@@ -374,6 +374,7 @@ def record(scenario: spec.Scenario, case: Case, raw: dict, ref: dict | None = No
 def _fill_results(record: dict, scenario: spec.Scenario, raw: dict, ref: reference.Reference) -> None:
     frames = raw["frames"]
     timing = {k: raw[k] for k in ("wall_s", "setup_s", "sim_time_s", "steps")}
+    timing["engine_s"] = raw.get("engine_s")  # None in traces written before the engine clock
     record["metrics"] = metrics.compute(scenario, frames, timing, ref)
     record["metrics"].update(raw.get("extra_metrics", {}))
     if ref.problem:

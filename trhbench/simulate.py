@@ -3,7 +3,8 @@
 The worker (each case's child process), the tests and every benchmark script go through here, so
 the time grid, the clock and the closing of engines are the same everywhere. One clock:
 `time.perf_counter` (wall time); `setup_s` is the time of `build()` (model creation, engine import,
-JIT), `wall_s` the time inside the `advance()` calls only, observations excluded.
+JIT), `wall_s` the time inside the `advance()` calls only, observations excluded, and `engine_s` the
+part of it inside the engine's own step calls (each backend's `engine` clock).
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ class Trace:
         None, contact_force_n (3,) [N] or None, and curvature_s_m [m] / curvature_1pm [1/m] where the
         engine reports its own curvature
     setup_s, wall_s : build time and stepping time [s] (perf_counter)
+    engine_s : the part of wall_s inside the engine's own step calls [s]; the rest is adapter time
     steps : engine steps taken; notes : modelling choices the result must carry
     """
 
@@ -32,6 +34,7 @@ class Trace:
     frames: list = field(default_factory=list)
     setup_s: float = 0.0
     wall_s: float = 0.0
+    engine_s: float = 0.0
     steps: int = 0
     notes: list = field(default_factory=list)
     extra_metrics: dict = field(default_factory=dict)
@@ -52,8 +55,9 @@ class Trace:
         return float(self.frames[-1]["t_s"]) if self.frames else 0.0
 
     def timing(self) -> dict:
-        """{wall_s, setup_s, sim_time_s, steps}, the runtime inputs of the metrics."""
-        return {"wall_s": self.wall_s, "setup_s": self.setup_s, "sim_time_s": self.sim_time_s, "steps": self.steps}
+        """{wall_s, setup_s, sim_time_s, steps, engine_s}, the runtime inputs of the metrics."""
+        return {"wall_s": self.wall_s, "setup_s": self.setup_s, "sim_time_s": self.sim_time_s, "steps": self.steps,
+                "engine_s": self.engine_s}
 
     def to_dict(self) -> dict:
         return {"backend": self.backend, "settings": self.settings, "backend_version": self.backend_version,
@@ -62,8 +66,8 @@ class Trace:
 
     @classmethod
     def from_dict(cls, data: dict) -> "Trace":
-        keys = ("backend", "settings", "backend_version", "frames", "setup_s", "wall_s", "steps", "notes",
-                "extra_metrics")
+        keys = ("backend", "settings", "backend_version", "frames", "setup_s", "wall_s", "engine_s", "steps",
+                "notes", "extra_metrics")
         return cls(**{k: data[k] for k in keys if k in data})
 
 
@@ -131,9 +135,11 @@ class Session:
 
     def step_to(self, t_s: float, observe: bool = True) -> dict | None:
         """Advance to t_s [s]; returns the recorded frame (None with observe=False)."""
+        e0 = getattr(self.backend, "engine_s", 0.0)  # engine time spent in build() is setup, not stepping
         t0 = time.perf_counter()
         self.backend.advance(float(t_s))
         self.trace.wall_s += time.perf_counter() - t0
+        self.trace.engine_s += getattr(self.backend, "engine_s", 0.0) - e0
         self.t, self.trace.steps = float(t_s), self.backend.steps
         if not observe:
             return None
