@@ -9,6 +9,7 @@ the spurious tangential part back out (stable because the lagged mass is below t
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -80,8 +81,10 @@ class _Mujoco(Backend):
         if not self.fluid:
             self.notes.append("air: drag and added mass left out (< 1 % of the finger's inertia); buoyancy kept")
         self.model = self.compile(self.xml())
+        self.model.opt.timestep = self.fitted_step(self.model.opt.timestep)  # output times fall on steps
         self.data = mujoco.MjData(self.model)
         self.setup()
+        self.step_s = self.model.opt.timestep  # setup() may halve it for stability (still a whole number per output)
         mujoco.mj_forward(self.model, self.data)
         self.obstacle_geoms = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{i}")
                                for i in range(len(self.scenario.obstacles))}
@@ -104,9 +107,13 @@ class _Mujoco(Backend):
         """Step to t_s [s], loads refreshed before every step; a blow-up raises RuntimeError."""
         m, d, step, load = self.model, self.data, self.mj.mj_step, self.load
         n = int(round((t_s - d.time) / m.opt.timestep))
+        clock, spent = time.perf_counter, 0.0
         for _ in range(n):
             load(d.time)
+            t0 = clock()
             step(m, d)
+            spent += clock() - t0  # perf_counter pair in locals: ~0.3 us against a with's ~1 us
+        self.engine.s += spent
         self.steps += n
         if d.warning[self.mj.mjtWarning.mjWARN_BADQACC].number > 0 or not np.all(np.isfinite(d.qpos)):
             raise RuntimeError(f"MuJoCo diverged before t = {t_s:g} s (bad qacc); reduce dt")
@@ -127,10 +134,6 @@ class _Mujoco(Backend):
                 self.mj.mj_contactForce(m, d, i, f6)
                 total += sign * (c.frame.reshape(3, 3).T @ f6[:3])
         return total
-
-    def _check_dt(self) -> None:
-        if self.settings["dt"] > self.scenario.simulation.output_interval:
-            raise Unsupported(f"dt = {self.settings['dt']:g} s exceeds the output interval")
 
 
 class MujocoRod(_Mujoco):
@@ -165,7 +168,6 @@ class MujocoRod(_Mujoco):
 
     def xml(self) -> str:
         sc, s, f = self.scenario, self.settings, self.scenario.finger
-        self._check_dt()
         n = min(s["n_elements"], self.max_elements())
         if n < 2:
             raise Unsupported(f"finger too thick for a flex rod: spacing must exceed the thickness "
@@ -317,7 +319,6 @@ class MujocoChain(_Mujoco):
 
     def xml(self) -> str:
         sc, s, f = self.scenario, self.settings, self.scenario.finger
-        self._check_dt()
         n = self.n = s["n_links"]
         chain = physics.staggered_chain(f.length, n)
         self.l, self.lengths = chain.link, chain.lengths
@@ -407,12 +408,17 @@ class MujocoChain(_Mujoco):
             self.fluid_loads()
 
     def fluid_loads(self) -> None:
-        """Add the drag to the link loads, from the current joint state: force at each link centre
-        and torque about it [N, N*m], world frame.
+        """Add the drag and the added mass' gyroscopic terms to the link loads, from the current joint
+        state: force at each link centre and torque about it [N, N*m], world frame.
 
         Planar chain: link k turns by phi_k = q_0 + ... + q_k about +y, tangent t = (cos, -sin) and
         normal n = dt/dphi = (-sin, -cos) in (x, z); a point s along the link from its joint moves
         with V_k + s w_k n, V_k the joint's velocity. Drag per length -k |v_n| v_n n at 3 Gauss points.
+        Added mass (docs/physics.md): the fluid's kinetic energy 1/2 m_a v_n^2 per length, i.e. the
+        force -d/dt(m_a v_n n) and the Munk couple -m_a v_n v_t. Body mass and the lagged correction
+        give its -m_a (a.n) n; since dn/dt = -w t, the rest is m_a w (v_t n + v_n t) per length,
+        integrated over the link: m_a l w (v_t n + v_nc t) at the centre (v_nc the centre's normal
+        velocity) and the couple -m_a l v_t v_nc.
         """
         phi, w = np.cumsum(self.qpos), np.cumsum(self.qvel)
         c, s = np.cos(phi), np.sin(phi)
@@ -420,10 +426,12 @@ class MujocoChain(_Mujoco):
         vx, vz = np.cumsum(step[0]) - step[0], np.cumsum(step[1]) - step[1]  # joint velocities V_k
         vn = (-s * vx - c * vz)[:, None] + w[:, None] * self.gauss_s
         f = -self.drag_k * np.abs(vn) * vn * self.gauss_w  # (n, 3) [N] along n
-        fn = f.sum(axis=1)
-        self.xfrc[:, 0] -= fn * s
-        self.xfrc[:, 2] -= fn * c
-        self.xtrq[:, 1] = (f * (self.gauss_s - self.lengths[:, None] / 2)).sum(axis=1)
+        vt, vnc = c * vx - s * vz, vn[:, 1]  # the middle Gauss point is the link centre
+        gyro = self.added * w
+        fn, ft = f.sum(axis=1) + gyro * vt, gyro * vnc
+        self.xfrc[:, 0] += ft * c - fn * s
+        self.xfrc[:, 2] -= ft * s + fn * c
+        self.xtrq[:, 1] = (f * (self.gauss_s - self.lengths[:, None] / 2)).sum(axis=1) - self.added * vt * vnc
 
     def added_mass_correction(self) -> None:
         """Lagged force m_a ln (a.t) t at each link centre: added mass acts on the normal only.
