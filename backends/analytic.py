@@ -39,7 +39,8 @@ class QuasiStaticElastica(Backend):
 
     def _step(self, t_s: float):
         try:
-            return self.path.step(t_s)
+            with self.engine:  # the continuation of solve_bvp solves is this backend's engine
+                return self.path.step(t_s)
         except ModelRangeError as exc:  # the reference's own limit: no number to give, not a failure
             raise Unsupported(f"no reference can be had at t = {t_s:g} s: {exc}") from exc
 
@@ -77,7 +78,8 @@ class ConstantCurvatureLagrangian(Backend):
         from scipy.integrate import solve_ivp
 
         rtol = self.settings["rtol"]
-        sol = solve_ivp(self.lagrangian.rhs, (self.t, t_s), self.y, method="DOP853", rtol=rtol, atol=rtol * 1e-3)
+        with self.engine:  # solve_ivp (with the model's right-hand side) is this backend's engine
+            sol = solve_ivp(self.lagrangian.rhs, (self.t, t_s), self.y, method="DOP853", rtol=rtol, atol=rtol * 1e-3)
         if not sol.success:
             raise RuntimeError(f"solve_ivp failed: {sol.message}")
         self.t, self.y = t_s, sol.y[:, -1]
