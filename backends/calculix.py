@@ -204,7 +204,9 @@ class CalculixSolid(Backend):
         except subprocess.TimeoutExpired:
             raise RuntimeError(f"ccx ran past its timeout of {self.settings['timeout']:g} s") from None
         finally:
-            self.ccx_seconds += time.perf_counter() - start
+            spent = time.perf_counter() - start
+            self.ccx_seconds += spent
+            self.engine.s += spent  # the ccx process is the engine; deck writing and .dat parsing are adapter
             self.ccx_runs += 1
         self.steps += _increments(self.workdir / "finger.sta")
         result = read_dat(self.workdir / "finger.dat", len(rotations), self.mesh.n_nodes, ids)
