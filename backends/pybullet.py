@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import time
 
 import numpy as np
 
@@ -137,7 +138,7 @@ class PybulletChain(Backend):
 
     def build(self) -> None:
         sc, f = self.scenario, self.scenario.finger
-        n, dt = self.settings["links"], self.settings["dt"]
+        n, dt = self.settings["links"], self.fitted_step(self.settings["dt"])  # output times fall on steps
         self.chain = physics.staggered_chain(f.length, n)
         self.l, self.lengths = self.chain.link, self.chain.lengths
         self.kin = ChainKinematics(self.lengths, self.l / 2)
@@ -160,6 +161,8 @@ class PybulletChain(Backend):
         self.notes.append("spring/damper torques linearly implicit (backward Euler with the joint-space mass "
                           "matrix); weight, buoyancy, drag and added mass applied as the generalised forces "
                           "J^T F of per-link forces at the link centres")
+        self.note_adapter_physics("the joints' implicit spring/damper torques, weight, buoyancy, drag and added "
+                                  "mass, and the implicit contact impulse in joint space, before each Bullet step")
 
     def _set_loads(self, sc) -> None:
         """Per-link masses, inertias, added mass, drag factor and net weight (complex x + i z) [SI]."""
@@ -219,7 +222,7 @@ class PybulletChain(Backend):
         """Joint-space mass matrix (Bullet's plus the added mass) at the current q and the inverse of
         the implicit step matrix M + M_a + (dt c_j + dt^2 k_j) I; reused while q stays within
         `inertia_refresh` of this q (the stiff spring-damper terms stay implicit either way)."""
-        q, dt, kin = self.q, self.settings["dt"], self.kin
+        q, dt, kin = self.q, self.step_s, self.kin
         o, c, e = kin.frames(q)
         d = kin.lever(c, o)
         inertia = (np.conj(d).T @ (self.mass[:, None] * d)).real + self.rot_mass
@@ -242,7 +245,7 @@ class PybulletChain(Backend):
         finds the contact forces for these torques, which match lambda for a resting contact.
         Weight and drag (explicit, from the current velocity) are forces at the link centres.
         """
-        q, v, dt, kin = self.q, self.v, self.settings["dt"], self.kin
+        q, v, dt, kin = self.q, self.v, self.step_s, self.kin
         moved = q - self.q_inertia
         if moved @ moved > self.refresh_squared:
             self._refresh_inertia()
@@ -270,7 +273,7 @@ class PybulletChain(Backend):
         """
         points, normals, friction, links = (np.array(x) for x in zip(*self.contacts))
         d = self.kin.lever(points, o, links)
-        free = self.lhs_inv @ (rhs + self.settings["dt"] * self.kin.generalised(d, friction))
+        free = self.lhs_inv @ (rhs + self.step_s * self.kin.generalised(d, friction))
         rows = (np.conj(normals)[:, None] * (-1j * d)).real  # normal velocity per joint rate, (m, n)
         response = self.lhs_inv @ rows.T
         if len(points) == 1:  # the usual case: one tip contact
@@ -306,17 +309,21 @@ class PybulletChain(Backend):
         self.force_on_boxes, self.contacts = total, contacts
 
     def advance(self, t_s: float) -> None:
-        dt = self.settings["dt"]
+        dt = self.step_s
         p, cid, body, joints = self.p, self.cid, self.body, self.joints
         target = int(round(t_s / dt))
+        clock, spent = time.perf_counter, 0.0
         while self.steps < target:
             tau = self._torques(self.steps * dt)
             p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid)
+            t0 = clock()
             p.stepSimulation(physicsClientId=cid)
+            spent += clock() - t0  # Bullet's step only: torques, state and contact reads are adapter
             self.steps += 1
             self._read_state()
             if self.boxes:
                 self._read_contacts()
+        self.engine.s += spent
         if not np.all(np.isfinite(self.q)):
             raise RuntimeError(f"chain diverged at t = {self.steps * dt:g} s")
 
@@ -428,7 +435,7 @@ class PybulletFem(Backend):
         h_min = min(f.length / shape[0], f.width / shape[1], f.thickness / shape[2])
         nu = f.poisson_ratio
         c_p = math.sqrt(f.youngs_modulus * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) / f.density)
-        self.dt = self.settings["cfl"] * h_min / c_p
+        self.dt = self.fitted_step(self.settings["cfl"] * h_min / c_p)  # output times fall on steps
         self.p, self.cid = _connect()
         p, cid = self.p, self.cid
         p.resetSimulation(p.RESET_USE_DEFORMABLE_WORLD, physicsClientId=cid)
@@ -512,6 +519,7 @@ class PybulletFem(Backend):
         target = int(round(t_s / dt))
         lift = [-self.cap_mass * g for g in self.g]
         moment = self.actuation.moment
+        clock, spent = time.perf_counter, 0.0
         while self.steps < target:
             position, orientation = p.getBasePositionAndOrientation(cap, physicsClientId=cid)
             turn = pitch(p, orientation) - self.theta
@@ -520,8 +528,11 @@ class PybulletFem(Backend):
             couple = moment(self.steps * dt, self.theta) - self.tip_damper * rate
             p.applyExternalTorque(cap, -1, [0.0, couple, 0.0], p.WORLD_FRAME, physicsClientId=cid)
             p.applyExternalForce(cap, -1, lift, position, p.WORLD_FRAME, physicsClientId=cid)
+            t0 = clock()
             p.stepSimulation(physicsClientId=cid)
+            spent += clock() - t0  # Bullet's step only: the cap's moment and lift are adapter
             self.steps += 1
+        self.engine.s += spent
 
     def _box_force(self) -> np.ndarray:
         """Net force of the finger on the boxes [N]: minus the holding forces, minus the boxes' weight."""
