@@ -22,6 +22,7 @@ position shift each step because the joint-space velocities carry no drift corre
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -278,7 +279,8 @@ class PymunkChain(Backend):
         self._pm = pymunk
         st, sc = self.settings, self.scenario
         self.u = Units(st["length_unit"], st["mass_unit"], st["time_unit"])
-        self.n, self.link, self.dt_s = st["n_links"], sc.finger.length / st["n_links"], st["dt"]
+        self.n, self.link = st["n_links"], sc.finger.length / st["n_links"]
+        self.dt_s = self.fitted_step(st["dt"])  # output times fall on steps
         self.actuation = model.Actuation(sc)
         self.t, self.theta, self._impulse, self._window = 0.0, 0.0, np.zeros(2), 0.0
         self.space = self._space()
@@ -291,6 +293,9 @@ class PymunkChain(Backend):
         self.contacts = []  # this step's (link, x, y, nx, ny, distance, friction), pymunk units
         self.shape_link = {shape: k for k, body in enumerate(self.bodies) for shape in body.shapes}
         self.space.on_collision(FINGER, OBSTACLE, pre_solve=self._pre_solve)
+        self.note_adapter_physics("Kelvin–Voigt damping, added mass and contact impulses (a joint-space solve "
+                                  "after each Chipmunk step, whose damped springs stalled the equilibrium), "
+                                  "weight, buoyancy and drag")
 
     # ------------------------------------------------------------------ construction
 
@@ -460,7 +465,7 @@ class PymunkChain(Backend):
         n_steps = int(round((t_s - self.t) / self.dt_s))
         self._impulse[:], self._window = 0.0, n_steps * self.dt_s
         step, dt_u, tip = self.space.step, self.dt_s / self.u.T, self.bodies[-1]
-        t = self.t
+        t, clock, spent = self.t, time.perf_counter, 0.0
         for _ in range(n_steps):
             moment = self.actuation.moment(t, -self.state[-1, 2]) / self.u.torque
             if self.fluid:
@@ -468,9 +473,12 @@ class PymunkChain(Backend):
             else:
                 tip.torque = -moment  # clockwise in pymunk = toward -z
             self.contacts.clear()
+            t0 = clock()
             step(dt_u)
+            spent += clock() - t0  # Chipmunk's step (with the contact-collecting callback); the solve is adapter
             self._correct_velocities()
             t += self.dt_s
+        self.engine.s += spent
         self.steps += n_steps
         self.t = t_s
 
