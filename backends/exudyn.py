@@ -73,7 +73,7 @@ class ExudynBeam(Backend):
         self.theta, self.t, self.loads_applied = 0.0, 0.0, False
         self.kappa0, self.tip_last = 0.0, 0.0
         if not self.static:
-            self.mbs.SetPreStepUserFunction(self._pre_step)
+            self.mbs.SetPreStepUserFunction(self.adapter_callback(self._pre_step))  # actuator update: adapter time
         self.mbs.Assemble()
         self._index_coordinates()
         self.sim = self._simulation_settings()
@@ -155,12 +155,13 @@ class ExudynBeam(Backend):
         self.fluid = FluidLoads(sc, self.s, self.ancf)
         n = self.fluid.size
         self.mbs.AddObject(ObjectGenericODE2(nodeNumbers=self.nodes, massMatrix=np.zeros((n, n)),
-                                             forceUserFunction=self.fluid.force,
-                                             massMatrixUserFunction=self.fluid.mass,
-                                             jacobianUserFunction=self.fluid.jacobian,
+                                             forceUserFunction=self.adapter_callback(self.fluid.force),
+                                             massMatrixUserFunction=self.adapter_callback(self.fluid.mass),
+                                             jacobianUserFunction=self.adapter_callback(self.fluid.jacobian),
                                              visualization=VObjectGenericODE2(show=False)))
         self.notes.append("fluid: quadratic normal drag from each node's normal velocity and added mass "
                           "m_a n n^T per node (lumped over the node's share of length), implicit")
+        self.note_adapter_physics("drag and added mass, in Python user functions Exudyn's solver calls")
 
     def _add_contact(self) -> None:
         """GeneralContact: node spheres (radius thickness / 2) against the triangles of each box."""
@@ -218,7 +219,7 @@ class ExudynBeam(Backend):
         for newton in (ss.timeIntegration.newton, st.newton):
             newton.numericalDifferentiation.doSystemWideDifferentiation = self.contact is not None
         ti = ss.timeIntegration
-        duration, dt = self.scenario.simulation.duration, self.settings["dt"]
+        duration, dt = self.scenario.simulation.duration, self.fitted_step(self.settings["dt"])  # whole steps per output
         ti.verboseMode, ti.endTime, ti.numberOfSteps = 0, duration, max(1, int(round(duration / dt)))
         ti.automaticStepSize = False
         ti.reuseConstantMassMatrix = not hasattr(self, "fluid")
@@ -294,7 +295,8 @@ class ExudynBeam(Backend):
         """Dynamic steps up to t_s; an error raised in the pre-step function surfaces unchanged."""
         self.solver.it.endTime, self.error = t_s, None
         try:
-            ok = self.solver.SolveSteps(self.mbs, self.sim)
+            with self.engine:  # the callbacks inside are adapter_callback-timed and taken back out
+                ok = self.solver.SolveSteps(self.mbs, self.sim)
         except Exception:
             if self.error is None:
                 raise
@@ -347,7 +349,8 @@ class ExudynBeam(Backend):
         st = self.sim.staticSolver
         first = not self.loads_applied
         st.useLoadFactor, st.numberOfLoadSteps = first, FIRST_LOAD_STEPS if first else 1
-        self.mbs.SolveStatic(self.sim, storeSolver=False)
+        with self.engine:
+            self.mbs.SolveStatic(self.sim, storeSolver=False)
         self.loads_applied = True
 
     def _restore(self, state, theta: float, tip_last: float) -> None:
