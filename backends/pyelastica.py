@@ -74,7 +74,7 @@ class PyElasticaRod(Backend):
         f = sc.finger
         self.n = st["n_elements"]
         self.dl = f.length / (self.n - 0.5)
-        self.dt = st["dt"] if st["dt"] is not None else st["cfl"] * self._explicit_limit()
+        self.dt = self.fitted_step(st["dt"] if st["dt"] is not None else st["cfl"] * self._explicit_limit())
         self.actuation = model.Actuation(sc)
         self.t = 0.0
 
@@ -94,6 +94,8 @@ class PyElasticaRod(Backend):
         self.sim.finalize()
         self.stepper = ea.PositionVerlet()
         self.notes += self.loads.notes
+        self.note_adapter_physics("the actuator couple, weight, buoyancy, drag, added mass, box contact and the "
+                                  "implicit Kelvin–Voigt bending viscosity, in forcing classes PyElastica calls")
         self.notes.append(f"box section written over straight_rod's circular one; dt = {self.dt:.3g} s; actuator "
                           "as a tip couple (= uniform internal moment); Kelvin–Voigt bending viscosity implicit "
                           "on the in-plane spins")
@@ -137,8 +139,9 @@ class PyElasticaRod(Backend):
         n_steps = int(round((t_s - self.t) / self.dt))
         self.loads.reset_window()
         step, sim, t, dt = self.stepper.step, self.sim, self.t, self.dt
-        for _ in range(n_steps):
-            t = step(sim, t, dt)
+        with self.engine:  # PyElastica's do_step, with the forcing classes it calls
+            for _ in range(n_steps):
+                t = step(sim, t, dt)
         if not np.all(np.isfinite(self.rod.position_collection)):
             raise RuntimeError(f"PyElastica rod blew up before t = {t_s:g} s (dt = {dt:g} s too large?)")
         self.steps += n_steps
@@ -172,6 +175,7 @@ class FingerLoads:
 
     def __init__(self, backend: PyElasticaRod):
         sc, st = backend.scenario, backend.settings
+        self.outside = backend.engine.outside()  # these loads are trhbench's Python, not PyElastica's step
         self.scenario, self.settings, self.dl, self.dt = sc, st, backend.dl, backend.dt
         self.actuation, self.n = backend.actuation, backend.n
         self.notes = []
@@ -356,10 +360,12 @@ def _elastica_classes(ea):
             self.target = target
 
         def apply_forces(self, system, time=0.0) -> None:
-            self.target.apply_forces(system, time)
+            with self.target.outside:
+                self.target.apply_forces(system, time)
 
         def apply_torques(self, system, time=0.0) -> None:
-            self.target.apply_torques(system, time)
+            with self.target.outside:
+                self.target.apply_torques(system, time)
 
     class Damper(ea.DamperBase):
         def __init__(self, target: FingerLoads, **kwargs):
@@ -367,6 +373,7 @@ def _elastica_classes(ea):
             self.target = target
 
         def dampen_rates(self, system, time) -> None:
-            self.target.dampen_rates(system, time)
+            with self.target.outside:
+                self.target.dampen_rates(system, time)
 
     return Forwarder, Damper
