@@ -124,7 +124,7 @@ class TaichiMpm(Backend):
         self.p_mass = f.density * self.p_vol * st["mass_scale"]
         c_p = math.sqrt(E / (1 - nu**2) / (f.density * st["mass_scale"]))
         interval = sc.simulation.output_interval
-        self.dt = interval / math.ceil(interval / (st["cfl"] * self.dx / c_p))
+        self.dt = self.step_s = interval / math.ceil(interval / (st["cfl"] * self.dx / c_p))
         per_bin = self.n_particles / self.n_bins
         self.ds = self.L / self.n_bins
         w = physics.net_weight_per_length(sc)
@@ -547,11 +547,15 @@ class TaichiMpm(Backend):
         step, moment, theta, dt, tip = self._k_step, self.act.moment, self.theta_now, self.dt, self.theta
         if self.n_boxes:
             self.box_impulse.from_numpy(self._real(np.zeros(2)))
-        t0 = time.perf_counter()
+        t0, clock, spent = time.perf_counter(), time.perf_counter, 0.0
         for n in range(self.t_step, target):
-            step(moment(n * dt, theta))
-            theta = tip[None]  # the actuator sees this step's own tip angle
+            couple = moment(n * dt, theta)  # the actuator model is adapter time
+            t1 = clock()
+            step(couple)
+            theta = tip[None]  # the actuator sees this step's own tip angle (reading it syncs the kernels)
+            spent += clock() - t1
         self.step_wall_s += time.perf_counter() - t0
+        self.engine.s += spent
         if self.n_boxes:  # mean force of the finger on the boxes over this call's interval
             imp = self.box_impulse.to_numpy()
             self.force = np.array([imp[0], 0.0, imp[1]]) / ((target - self.t_step) * dt)
