@@ -52,7 +52,7 @@ def test_first_mode_frequency_in_vacuum():
     expected = omega1_closed_form(sc.finger)
     omega, _ = dynamic.DynamicReference(sc, N_TEST).linear_modes(1)
     assert omega[0] == pytest.approx(expected, rel=1e-4)
-    assert measured_omega(free_mode1(sc, 1e-3, 4)) == pytest.approx(expected, rel=1e-3)
+    assert measured_omega(free_mode1(sc, 1e-3, 4)) == pytest.approx(expected, rel=1e-4)  # issue: 0.1 %
 
 
 def test_added_mass_lowers_the_frequency_by_the_mass_ratio():
@@ -60,7 +60,7 @@ def test_added_mass_lowers_the_frequency_by_the_mass_ratio():
     vacuum = moment_scenario(moment="0 mN*m", env=VACUUM, zeta=0.0)
     ratio = (1 + model.added_mass_per_length(water) / water.finger.mass_per_length) ** -0.5
     measured = measured_omega(free_mode1(water, 1e-3, 3)) / measured_omega(free_mode1(vacuum, 1e-3, 3))
-    assert measured == pytest.approx(ratio, rel=1e-3)
+    assert measured == pytest.approx(ratio, rel=1e-4)
 
 
 def test_kelvin_voigt_logarithmic_decrement():
@@ -69,7 +69,7 @@ def test_kelvin_voigt_logarithmic_decrement():
     sol = free_mode1(sc, 1e-3, 4)
     p = np.abs(peaks(sol.t_s, sol.tip_angle_rad))
     decrement = 2 * np.mean(np.log(p[:-1] / p[1:]))  # successive extrema are half a period apart
-    assert decrement == pytest.approx(2 * np.pi * zeta / math.sqrt(1 - zeta**2), rel=2e-3)
+    assert decrement == pytest.approx(2 * np.pi * zeta / math.sqrt(1 - zeta**2), rel=1e-4)
 
 
 def galerkin_drag_beta(scenario) -> float:
@@ -89,8 +89,9 @@ def test_quadratic_drag_decay_follows_the_one_mode_law():
     sol = free_mode1(sc, 0.03, 4, per_period=200)
     amplitude = np.abs(peaks(sol.t_s, sol.tip_z_m))
     slope = np.polyfit(np.arange(len(amplitude)) / 2, 1 / amplitude, 1)[0]  # per full cycle
-    # the one-mode estimate neglects drag-driven higher modes: measured 0.6 % off (docs/dynamic-reference.md)
-    assert slope == pytest.approx(8 / 3 * galerkin_drag_beta(sc), rel=0.02)
+    # the one-mode estimate neglects drag-driven higher modes and the slow decay within a cycle:
+    # measured 2e-4 off at this amplitude (docs/dynamic-reference.md), so 0.2 % is its accuracy bound here
+    assert slope == pytest.approx(8 / 3 * galerkin_drag_beta(sc), rel=2e-3)
 
 
 STATIC = """

@@ -1,11 +1,12 @@
 """Converged dynamic reference: the planar inextensible Kirchhoff rod of docs/physics.md in time.
 
 The curvature is a Legendre series in arclength, kappa(s, t) = sum_k a_k(t) P_k(2 s / L - 1),
-so the clamp phi(0) = 0 holds by construction, the tip angle is L a_0 and the elastic energy
-is diagonal. Lagrange's equations (Ritz–Galerkin) with Gauss–Legendre quadrature give
-A(a) a_dd = Q(a, a_d, t); SciPy's Radau integrates them with a finite-difference Jacobian
-evaluated in one vectorised call. Conventions as in `trhbench.model`: (u, v) = (x, -z)
-internally, phi from +x toward -z, SI units.
+so the clamp phi(0) = 0 holds by construction and the tip angle is L a_0. The unknowns are the
+modal coordinates of the straight rod in that space (mass matrix near the identity). Lagrange's
+equations (Ritz–Galerkin) with Gauss–Legendre quadrature give A(q) q_dd = Q(q, q_d, t); SciPy's
+Radau integrates them with a central-difference Jacobian evaluated in one vectorised call.
+Conventions as in `trhbench.model`: (u, v) = (x, -z) internally, phi from +x toward -z, SI units.
+See docs/dynamic-reference.md.
 """
 from __future__ import annotations
 
@@ -63,9 +64,14 @@ class DynamicReference:
         Resolution: number of Legendre modes of the curvature (polynomial degree + 1).
     rtol : float, optional
         Relative tolerance of the Radau integrator; absolute tolerances scale with it.
+    added_mass : {"lagrangian", "morison"}
+        "lagrangian" (default): kinetic energy 1/2 m_a v_n^2 per length, i.e. the rate of the fluid
+        momentum m_a v_n n plus the Munk couple -m_a v_n v_t (energy-consistent strip theory, as the
+        seed's §3.2); "morison": the force -m_a (n . a) n only, for measuring what the choice changes.
     """
 
-    def __init__(self, scenario: Scenario, n_segments: int | None = None, rtol: float | None = None):
+    def __init__(self, scenario: Scenario, n_segments: int | None = None, rtol: float | None = None,
+                 *, added_mass: str = "lagrangian"):
         _check_supported(scenario)
         f, env = scenario.finger, scenario.environment
         self.scenario, self.act = scenario, model.Actuation(scenario)
@@ -73,6 +79,10 @@ class DynamicReference:
         self.rtol = float(rtol or DEFAULT_RTOL)
         self.L, self.EI, self.c = f.length, f.bending_stiffness, f.bending_viscosity
         self.mu, self.ma = f.mass_per_length, model.added_mass_per_length(scenario)
+        if added_mass not in ("lagrangian", "morison"):
+            raise ValueError(f"added_mass must be 'lagrangian' or 'morison', not {added_mass!r}")
+        self.added_mass = added_mass
+        self.gyroscopic = self.ma if added_mass == "lagrangian" else 0.0
         self.drag = 0.5 * env.drag_coefficient * env.fluid_density * f.width  # [kg/m^2]
         w = model.net_weight_per_length(scenario)
         self.weight = complex(w[0], -w[2])  # net weight per length, (u, v) as u + i v [N/m]
@@ -133,11 +143,11 @@ class DynamicReference:
         jn, jt, vn, vt = kin["jn"], kin["jt"], kin["vn"], kin["vt"]
         inertial = (self.mu + self.ma) * kin["cn"][:, None] * jn + self.mu * kin["ct"][:, None] * jt
         # Lagrangian added mass T_a = 1/2 m_a v_n^2: gyroscopic terms from the turning normal
-        gyro = self.ma * kin["phid"][:, None] * (vt[:, None] * jn + vn[:, None] * jt)
+        gyro = self.gyroscopic * kin["phid"][:, None] * (vt[:, None] * jn + vn[:, None] * jt)
         weight = (np.conj(self.weight) * kin["jac"]).real
         drag = -self.drag * (np.abs(vn) * vn)[:, None] * jn
         q = np.einsum("i,ikb->kb", self.w, weight + drag + gyro - inertial)
-        q -= self.ma * self.basis.T @ (self.w[:, None] * vn * vt)
+        q -= self.gyroscopic * self.basis.T @ (self.w[:, None] * vn * vt)  # Munk couple
         q -= self.stiffness[:, None] * (a + self.c / self.EI * ad)
         q += self.tip_row[:, None] * self._moments(t, a)
         return q
@@ -227,7 +237,7 @@ class DynamicReference:
             pieces.append(sol.sol)
             y, steps = sol.y[:, -1], steps + sol.t.size - 1
         info = {"n_segments": self.n, "rtol": self.rtol, "solver": "scipy Radau", "steps": steps,
-                "wall_s": time.perf_counter() - start, "method": METHOD}
+                "wall_s": time.perf_counter() - start, "added_mass": self.added_mass, "method": METHOD}
         return DynamicSolution(self, _join(pieces), t_out, info)
 
 
