@@ -62,8 +62,9 @@ def test_report_writes_one_plot_per_kind(run_dir):
     doc = results.read(run_dir)
     assert {r["status"] for r in doc["records"]} == {"ok", "unsupported"}
     assert cli.main(["report", str(run_dir)]) == 0
-    expected = ["shape_plot_free.png", "tip_angle_plot_free.png", "shape_plot_cube.png", "tip_angle_plot_cube.png",
-                "contact_force_plot_cube.png", "error_vs_rtf.png"]
+    # the free case has a dynamic reference (a trajectory-error plot); the cube's contact has none in time
+    expected = ["shape_plot_free.png", "tip_angle_plot_free.png", "trajectory_error_plot_free.png",
+                "shape_plot_cube.png", "tip_angle_plot_cube.png", "contact_force_plot_cube.png", "error_vs_rtf.png"]
     _assert_pngs(sorted((run_dir / "plots").glob("*.png")), expected)
     assert (run_dir / "report.md").exists()
 
@@ -72,7 +73,8 @@ def test_records_without_results_do_not_break_plots(run_dir, tmp_path):
     doc = copy.deepcopy(results.read(run_dir))
     for r in doc["records"]:
         r.update(status="failed", message="worker died", metrics={}, series={}, shape=None, frames=None)
-    doc["references"]["plot_free-v1"] = {"problem": "no reference here"}
+    for key in [k for k in doc["references"] if k.startswith("plot_free-v1")]:
+        doc["references"][key] = {"problem": "no reference here"}
     paths = plots.write_all(doc, tmp_path)
     assert len(paths) == 6 and all(p.stat().st_size > 0 for p in paths)
 

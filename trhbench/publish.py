@@ -25,31 +25,53 @@ def _by_scenario(doc: dict) -> dict[str, list]:
     return out
 
 
-def _err(record: dict, key: str) -> str:
+def _err(record: dict | None, key: str, fmt: str = "{:+.2f}") -> str:
+    if record is None:
+        return "—"
     if record["status"] != "ok":
         return record["status"]
     value = record["metrics"].get(key)
-    return "—" if value is None else f"{value:+.2f}"
+    return "—" if value is None else fmt.format(value)
+
+
+def _table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _backend_rows(doc: dict) -> list[tuple[str, dict]]:
+    """(backend, {scenario id: its record or None}) in run order."""
+    groups = _by_scenario(doc)
+    backends = list(dict.fromkeys(r["backend"] for r in doc["records"]))
+    return [(b, {s: next((r for r in rs if r["backend"] == b), None) for s, rs in groups.items()}) for b in backends]
+
+
+def _extreme(rows: dict, key: str, pick) -> str:
+    values = [r["metrics"][key] for r in rows.values() if r and r["status"] == "ok" and r["metrics"].get(key)]
+    return f"{pick(values):.3g}" if values else "—"
 
 
 def summary_table(doc: dict) -> str:
-    """Backends as rows; tip-angle error per scenario, contact-force error where there is contact,
-    and the slowest real-time factor over the scenarios."""
+    """Two tables, backends as rows. Rest state: final tip-angle error per scenario and contact-force
+    error where there is contact. Motion: trajectory RMS error and first-peak error per scenario with a
+    dynamic reference, and the slowest real-time factor (and the lowest engine share, where measured)."""
     groups = _by_scenario(doc)
-    contact = [s for s, rs in groups.items() if results.reference(doc, s).get("contact") not in (None, "none")]
-    head = ["backend"] + [f"{_name(s)} tip err [%]" for s in groups] + [f"{_name(s)} force err [%]" for s in contact]
-    head.append("slowest RTF")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    backends = list(dict.fromkeys(r["backend"] for r in doc["records"]))
-    for b in backends:
-        rows = {s: next((r for r in rs if r["backend"] == b), None) for s, rs in groups.items()}
-        cells = [b] + [_err(rows[s], "tip_angle_error_pct") if rows[s] else "—" for s in groups]
-        cells += [_err(rows[s], "contact_force_error_pct") if rows[s] else "—" for s in contact]
-        rtfs = [r["metrics"]["realtime_factor"] for r in rows.values()
-                if r and r["status"] == "ok" and r["metrics"].get("realtime_factor")]
-        cells.append(f"{min(rtfs):.3g}" if rtfs else "—")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    ref = {s: results.reference(doc, s, rs[0].get("spec_hash")) for s, rs in groups.items()}
+    contact = [s for s in groups if ref[s].get("contact") not in (None, "none")]
+    moving = [s for s in groups if (ref[s].get("dynamic") or {}).get("t_s")]
+    peaks = [s for s in moving if any(r["metrics"].get("peak_error_deg") is not None for r in groups[s] if r["metrics"])]
+    rest_head = ["backend"] + [f"{_name(s)} tip err [%]" for s in groups] + [f"{_name(s)} force err [%]" for s in contact]
+    shares = any(r["metrics"].get("engine_share") is not None for r in doc["records"] if r.get("metrics"))
+    motion_head = (["backend"] + [f"{_name(s)} traj RMS err [%]" for s in moving]
+                   + [f"{_name(s)} peak err [deg]" for s in peaks] + ["slowest RTF"] + (["lowest engine share"] if shares else []))
+    rest, motion = [], []
+    for b, rows in _backend_rows(doc):
+        rest.append([b] + [_err(rows[s], "tip_angle_error_pct") for s in groups]
+                    + [_err(rows[s], "contact_force_error_pct") for s in contact])
+        motion.append([b] + [_err(rows[s], "traj_rms_error_pct", "{:.2f}") for s in moving]
+                      + [_err(rows[s], "peak_error_deg") for s in peaks] + [_extreme(rows, "realtime_factor", min)]
+                      + ([_extreme(rows, "engine_share", min)] if shares else []))
+    return "\n".join(["**Rest state** (against the static reference)", "", *_table(rest_head, rest), "",
+                      "**Motion** (against the dynamic reference)", "", *_table(motion_head, motion)])
 
 
 def _commit(info: dict) -> str:
