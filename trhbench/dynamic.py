@@ -15,8 +15,7 @@ import time
 
 import numpy as np
 from numpy.polynomial import legendre
-from scipy.integrate import solve_ivp
-from scipy.integrate._ivp.common import OdeSolution
+from scipy.integrate import OdeSolution, solve_ivp
 from scipy.linalg import eigh
 
 from trhbench import model
