@@ -234,6 +234,7 @@ class MujocoRod(_Mujoco):
         self.chord, self.fluid_out, self.flip = np.zeros((n, 2)), np.zeros((n, 3)), np.array([1.0, -1.0])
         self.drag_coef = -physics.drag_factor(self.scenario) * self.cell  # F = coef |vn| vn [N], coef < 0
         self.added = self.m_a * self.cell
+        self.vert_vel = np.zeros((n + 2, 2))  # (x, z) velocities of all flex vertices; the pinned two stay 0
 
     def stiffen_clamp_cell(self) -> None:
         """Springs EI/l^3 on the first free vertex's z (and EI_y/l^3 on its y) slide: with the clamp at
@@ -270,15 +271,21 @@ class MujocoRod(_Mujoco):
         self.xfrc[-2:, ::2] = ((w[0] - fx, w[1] - fz), (w[2] + fx, w[3] + fz))
 
     def fluid_forces(self):
-        """Normal drag and the lagged correction that leaves added mass on the normal only, (n, 3) [N].
+        """Normal drag, the lagged correction that leaves added mass on the normal only, and the added
+        mass' gyroscopic forces, (n, 3) [N].
 
         Unit tangent u at a vertex: its central chord (the last edge at the tip); in-plane normal
-        n = (u_z, -u_x). m_a (a - (a.n) n) = m_a ((a.u) u + a_y y).
+        n = (u_z, -u_x) = du/dphi. m_a (a - (a.n) n) = m_a ((a.u) u + a_y y). The added mass is the
+        fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md): force -d/dt(m_a v_n n), of
+        which body mass and the correction give -m_a (a.n) n and, since dn/dt = -phi_dot u, the rest
+        is m_a phi_dot (v_t n + v_n u) per vertex cell (phi_dot from the chord's velocity); and the
+        Munk couple -m_a v_n v_t per length, lumped per edge as a force pair across it.
         """
         p, u, out = self.xpos, self.chord, self.fluid_out
         np.subtract(p[3:, ::2], p[1:-2, ::2], out=u[:-1])
         np.subtract(p[-1, ::2], p[-2, ::2], out=u[-1])
-        u /= np.hypot(u[:, 0], u[:, 1])[:, None]
+        length = np.hypot(u[:, 0], u[:, 1])
+        u /= length[:, None]
         v, a = self.qvel, self.qacc
         vn = v[:, 0] * u[:, 1] - v[:, 2] * u[:, 0]
         drag = self.drag_coef * np.abs(vn) * vn
@@ -286,7 +293,33 @@ class MujocoRod(_Mujoco):
         np.multiply(u, along[:, None], out=out[:, ::2])
         out[:, ::2] += u[:, ::-1] * (drag[:, None] * self.flip)
         np.multiply(a[:, 1], self.added, out=out[:, 1])
+        if self.m_a:
+            out[:, ::2] += self.gyroscopic(p[1:, ::2], u, length, v[:, ::2], vn)
         return out
+
+    def gyroscopic(self, p, u, length, v, vn):
+        """Velocity terms of the Lagrangian added mass on the free vertices, (n, 2) (x, z) [N].
+
+        p: positions of the clamp vertex and the free ones (n + 1, 2); u, length: the vertices' unit
+        chords and their lengths; v: free-vertex velocities (n, 2); vn: their normal velocities.
+        """
+        vv = self.vert_vel
+        vv[2:] = v
+        dv = np.vstack([vv[3:] - vv[1:-2], vv[-1:] - vv[-2:-1]])  # velocity of each vertex's chord
+        rate = (dv[:, 0] * u[:, 1] - dv[:, 1] * u[:, 0]) / length  # phi_dot
+        vt = np.einsum("ij,ij->i", v, u)
+        g = self.added * rate
+        force = np.column_stack([g * (vt * u[:, 1] + vn * u[:, 0]), g * (vn * u[:, 1] - vt * u[:, 0])])
+        edge = p[1:] - p[:-1]  # free edges, clamp vertex first
+        le = np.hypot(edge[:, 0], edge[:, 1])
+        te = edge / le[:, None]
+        mid = (vv[1:-1] + vv[2:]) / 2
+        vne = mid[:, 0] * te[:, 1] - mid[:, 1] * te[:, 0]
+        couple = -self.m_a * le * vne * np.einsum("ij,ij->i", mid, te)  # about +y [N*m]
+        pair = (couple / le)[:, None] * np.column_stack([te[:, 1], -te[:, 0]])
+        force += pair  # on each edge's outer vertex
+        force[:-1] -= pair[1:]  # and its inner one (the clamp vertex's share goes to the pin)
+        return force
 
     def observe(self) -> Observation:
         p = self.data.flexvert_xpos[1:]
