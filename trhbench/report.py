@@ -26,6 +26,19 @@ def _status(record: dict) -> str:
     return f"{record['status']}: {message[:160]}"
 
 
+def spread(records: list[dict]) -> str:
+    """For an unreferenced scenario: the range of final tip angles and forces across the engines."""
+    ok = [r for r in records if r["status"] == "ok"]
+    parts = []
+    for key, unit in (("tip_angle_deg", "deg"), ("contact_force_n", "N")):
+        values = [r["metrics"][key] for r in ok if r["metrics"].get(key) is not None]
+        if len(values) > 1:
+            lo, hi = min(values), max(values)
+            parts.append(f"{key} {lo:.4g}–{hi:.4g} {unit} (spread {hi - lo:.3g} {unit} over {len(values)} engines)")
+    text = "; ".join(parts) if parts else "fewer than two engines answered"
+    return f"Unscored: the spread across engines is all there is to judge by: {text}."
+
+
 def scenario_table(records: list[dict]) -> str:
     """Markdown table of one scenario's records."""
     columns = table_metrics()
@@ -67,7 +80,7 @@ def markdown(doc: dict) -> str:
         records, ref = plots.records_of(doc, scenario), plots.reference_of(doc, scenario)
         out += [f"## {scenario}", ""]
         if ref.get("problem"):
-            out += [f"No reference: {ref['problem']}", ""]
+            out += [f"No reference: {ref['problem']}", "", spread(records), ""]
         elif ref.get("contact") not in (None, "none"):
             out += [f"Reference contact: {ref['contact']}.", ""]
         out += [scenario_table(records), ""]
