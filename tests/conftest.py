@@ -62,28 +62,13 @@ def scenario_file(tmp_path):
     return write
 
 
-@pytest.fixture(autouse=True, scope="session")
-def reference_cache(tmp_path_factory):
-    """One reference cache for the test session: each scenario's references are computed once, and
-    never taken from (or left in) the user's cache."""
+def pytest_configure(config):
+    """One reference cache for the test session, set before any test module builds its subprocess
+    environment: each scenario's references are computed once, never taken from (or left in) the
+    user's cache."""
     import os
+    import shutil
+    import tempfile
 
-    path = tmp_path_factory.mktemp("reference-cache")
-    old = os.environ.get("TRHBENCH_CACHE")
-    os.environ["TRHBENCH_CACHE"] = str(path)
-    yield path
-    if old is None:
-        os.environ.pop("TRHBENCH_CACHE", None)
-    else:
-        os.environ["TRHBENCH_CACHE"] = old
-
-
-def observed(frame: dict):
-    """A Trace frame as an Observation of numpy arrays (what the engine reported at that time)."""
-    import numpy as np
-
-    from trhbench.backends.base import Observation
-
-    arr = lambda key: None if frame.get(key) is None else np.asarray(frame[key], float)
-    return Observation(arr("s_m"), arr("x_m"), arr("z_m"), frame["tip_angle_rad"], arr("contact_force_n"),
-                       arr("curvature_s_m"), arr("curvature_1pm"))
+    os.environ["TRHBENCH_CACHE"] = path = tempfile.mkdtemp(prefix="trhbench-test-cache-")
+    config.add_cleanup(lambda: shutil.rmtree(path, ignore_errors=True))

@@ -156,7 +156,7 @@ def run_case(case: Case, live: Live | None = None) -> dict:
     return record(scenario, case, raw, ref)
 
 
-DYNAMIC_BUDGET_S = 120.0  # (seconds) at most this for a dynamic reference, whatever the case timeout
+DYNAMIC_BUDGET_S = 120.0  # (seconds) default limit of a dynamic reference; $TRHBENCH_DYNAMIC_BUDGET_S overrides
 _REF_LOCKS: dict[str, threading.Lock] = {}
 _REF_LOCKS_GUARD = threading.Lock()
 
@@ -183,7 +183,8 @@ def reference_for(scenario: spec.Scenario, timeout_s: float = 600.0, live: Live 
         except (OSError, ValueError):
             pass
         static = _reference_part(scenario, "static", timeout_s, live)
-        static["dynamic"] = _reference_part(scenario, "dynamic", min(timeout_s, DYNAMIC_BUDGET_S), live)
+        budget = float(os.environ.get("TRHBENCH_DYNAMIC_BUDGET_S", DYNAMIC_BUDGET_S))
+        static["dynamic"] = _reference_part(scenario, "dynamic", min(timeout_s, budget), live)
         static["version"] = reference.VERSION
         if not _transient(static):
             _store(path, static)
