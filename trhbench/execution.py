@@ -190,11 +190,20 @@ def unique_cases(cases: list[Case]) -> list[Case]:
 # --- references ----------------------------------------------------------------------------------
 
 
-def references_for(scenarios: list[spec.Scenario], timeout_s: float = 600.0) -> dict:
-    """The reference of each scenario, keyed by `results.reference_key(id, spec_hash)`: one per (id, spec_hash)."""
+def references_for(scenarios: list[spec.Scenario], timeout_s: float = 600.0, workers: int = 1) -> dict:
+    """The reference of each scenario, keyed by `results.reference_key(id, spec_hash)`: one per (id, spec_hash).
+
+    Computed before any case runs (`workers` at once), so that no reference process shares the
+    machine with a timed case.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
     from trhbench.runner import reference_for  # isolated, with the case timeout, cached, never raising
 
-    return {results.reference_key(s.id, s.spec_hash): reference_for(s, timeout_s) for s in scenarios}
+    unique = list({results.reference_key(s.id, s.spec_hash): s for s in scenarios}.items())
+    with ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="trhbench-ref") as pool:
+        done = pool.map(lambda item: reference_for(item[1], timeout_s), unique)
+        return dict(zip((k for k, _ in unique), done))
 
 
 # --- running -------------------------------------------------------------------------------------
@@ -211,7 +220,10 @@ def execute(cases: list[Case], run_dir: Path, scenarios: list[spec.Scenario], *,
     run_dir.mkdir(parents=True, exist_ok=True)
     slots, others, old_refs = _reused(cases, run_dir) if resume else ([None] * len(cases), [], {})
     todo = [i for i, r in enumerate(slots) if r is None]
-    refs = {**old_refs, **references_for(scenarios, max((c.timeout_s for c in cases), default=600.0))}
+    timeout, started = max((c.timeout_s for c in cases), default=600.0), time.monotonic()
+    print(f"references of {len(scenarios)} scenario(s): static and dynamic, cached by spec hash ...", file=sys.stderr)
+    refs = {**old_refs, **references_for(scenarios, timeout, 1 if scheduler else workers)}
+    print(f"references ready in {time.monotonic() - started:.0f} s", file=sys.stderr)
     bar, complete = Progress(len(cases), len(cases) - len(todo)), False
     # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
     results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
