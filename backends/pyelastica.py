@@ -207,6 +207,7 @@ class FingerLoads:
         self.c_contact = 2 * st["contact_damping_ratio"] * np.sqrt(st["contact_stiffness"] * m_node)
         ma = physics.added_mass_per_length(sc) if self.fluid else 0.0
         self.added_ratio = ma / (sc.finger.mass_per_length + ma)  # share of a normal impulse the fluid takes
+        self.m_a = ma
         self.kv = self._kelvin_voigt(rod)
         self.v_before = np.zeros_like(rod.velocity_collection)
         self.contact_now = np.zeros(3)
@@ -248,6 +249,8 @@ class FingerLoads:
         force += self.weight
         if self.fluid:
             force += self._drag(rod, vel)
+            if self.m_a:
+                force += self._gyroscopic(rod, vel)
         if self.boxes:
             contact = self._contact(pos, vel)
             force += contact
@@ -258,6 +261,8 @@ class FingerLoads:
     def apply_torques(self, rod, time) -> None:
         moment = self.actuation.moment(float(time), self.tip_theta(rod))
         rod.external_torques[1, -1] -= moment  # curl toward -z: negative about d2 = -y
+        if self.fluid and self.m_a:
+            rod.external_torques += self._munk_couple(rod)
 
     def _node_normals(self, rod) -> np.ndarray:
         """Unit d1 (the strip's face normal) at the nodes, (3, n + 1)."""
@@ -272,6 +277,35 @@ class FingerLoads:
         normal = self._node_normals(rod)
         vn = np.einsum("ij,ij->j", vel, normal)
         return normal * (physics.drag_per_length(self.scenario, vn) * self.node_len)
+
+    def _gyroscopic(self, rod, vel) -> np.ndarray:
+        """Velocity terms of the Lagrangian added mass at the nodes [N], (3, n + 1).
+
+        The added mass is the fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md): force
+        -d/dt(m_a v_n n). dampen_rates gives its -m_a (a.n) n; with dn/dt = -(dt/dt . n) t the rest
+        is m_a (v_t dt/dt + v_n (dt/dt . n) t) per length, dt/dt the rate of the node's unit chord.
+        """
+        pos = rod.position_collection
+        chord = np.empty((3, self.n + 1))
+        chord[:, 1:-1], chord[:, 0], chord[:, -1] = pos[:, 2:] - pos[:, :-2], pos[:, 1] - pos[:, 0], pos[:, -1] - pos[:, -2]
+        rate = np.empty_like(chord)
+        rate[:, 1:-1], rate[:, 0], rate[:, -1] = vel[:, 2:] - vel[:, :-2], vel[:, 1] - vel[:, 0], vel[:, -1] - vel[:, -2]
+        length = np.linalg.norm(chord, axis=0)
+        t = chord / length
+        t_dot = (rate - t * np.einsum("ij,ij->j", rate, t)) / length
+        normal = self._node_normals(rod)
+        vt, vn = np.einsum("ij,ij->j", vel, t), np.einsum("ij,ij->j", vel, normal)
+        return self.m_a * self.node_len * (vt * t_dot + vn * np.einsum("ij,ij->j", t_dot, normal) * t)
+
+    def _munk_couple(self, rod) -> np.ndarray:
+        """The Lagrangian added mass' Munk couple -m_a v_n v_t per length, per element in the local
+        frame [N*m], (3, n); about t x n, the axis of the turn that raises phi along n = d1."""
+        vel, d = rod.velocity_collection, rod.director_collection
+        mid = 0.5 * (vel[:, 1:] + vel[:, :-1])
+        t, normal = d[2], d[0]
+        couple = -self.m_a * self.dl * np.einsum("ij,ij->j", mid, normal) * np.einsum("ij,ij->j", mid, t)
+        world = couple * np.cross(t, normal, axis=0)
+        return np.einsum("ijk,jk->ik", d, world)
 
     def _contact(self, pos, vel) -> np.ndarray:
         """Penalty contact of the rod as a capsule (radius h/2) with the boxes in x–z [N], (3, n + 1).
