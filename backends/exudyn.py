@@ -403,6 +403,7 @@ class FluidLoads:
         if ancf:
             self.ref[2::4] = 1.0
         self.added = physics.added_mass_per_length(scenario) * share  # (kg) per node
+        self.munk = bool(self.added.any())
 
     def _normals(self, q) -> np.ndarray:
         """Unit normals of the nodes, shape (n_nodes, 2)."""
@@ -422,7 +423,36 @@ class FluidLoads:
         drag = physics.drag_per_length(self.scenario, np.einsum("ij,ij->i", v, n)) * self.share
         out = np.zeros(self.size)
         out[0::self.per_node], out[1::self.per_node] = drag * n[:, 0], drag * n[:, 1]
+        if self.munk:
+            self._gyroscopic(out, q, q_t, v, n)
         return out
+
+    def _gyroscopic(self, out, q, q_t, v, n) -> None:
+        """Add the velocity terms of the Lagrangian added mass to `out` (generalised forces).
+
+        The added mass is the fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md): the
+        mass matrix m_a n n^T gives its -m_a (a.n) n; with t the node's unit tangent, n = dt/dphi
+        and dn/dt = -phi_dot t, the rest is the force m_a phi_dot (v_t n + v_n t) and the Munk couple
+        -m_a v_n v_t, on the rotation (beam2d) or, as C n / |r'|, on the slope coordinates (ancf).
+        """
+        t = n[:, ::-1] * np.array([1.0, -1.0])  # n = (-t_y, t_x)
+        if self.ancf:
+            slope = (np.asarray(q) + self.ref)
+            slope = np.column_stack([slope[2::4], slope[3::4]])
+            size = np.hypot(slope[:, 0], slope[:, 1])
+            rate = np.einsum("ij,ij->i", np.column_stack([q_t[2::4], q_t[3::4]]), n) / size
+        else:
+            rate = q_t[2::3]
+        vt, vn = np.einsum("ij,ij->i", v, t), np.einsum("ij,ij->i", v, n)
+        g = self.added * rate
+        out[0::self.per_node] += g * (vt * n[:, 0] + vn * t[:, 0])
+        out[1::self.per_node] += g * (vt * n[:, 1] + vn * t[:, 1])
+        couple = -self.added * vn * vt
+        if self.ancf:
+            out[2::4] += couple * n[:, 0] / size
+            out[3::4] += couple * n[:, 1] / size
+        else:
+            out[2::3] += couple
 
     def jacobian(self, mbs, t, item, q, q_t, f_q, f_v):
         """Newton Jacobian of the object's LHS (minus the drag): -f_v d(drag)/d(q_t), shape (size, size).
