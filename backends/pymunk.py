@@ -370,8 +370,10 @@ class PymunkChain(Backend):
             return
         self.weight = np.array([weight[0], weight[2]])[None, :] * self.lengths[:, None] / u.force
         self.drag_k = physics.drag_factor(sc)  # [kg/m^2]
+        self.ma_links = physics.added_mass_per_length(sc) * self.lengths / u.M  # pymunk mass units
         self.notes.append("weight minus buoyancy and quadratic normal drag (3-point Gauss per link) as "
-                          "per-link forces; added mass normal to the strip, implicit in joint space")
+                          "per-link forces; added mass normal to the strip, implicit in joint space, "
+                          "its velocity terms (convective normal acceleration, gyroscopic, Munk) as forces")
 
     def _joint_space(self) -> JointSpace:
         u, f = self.u, self.scenario.finger
@@ -524,11 +526,33 @@ class PymunkChain(Backend):
         normal = np.column_stack([-np.sin(angle), np.cos(angle)])
         force, torque = self._drag(self.state[:, 3:5], self.state[:, 5], normal)
         force += self.weight
+        if self.ma_links.any():
+            extra, couple = self._added_mass_rates(self.state[:, 3:5], self.state[:, 5], angle, normal)
+            force += extra
+            torque += couple
         torque[-1] -= moment  # clockwise in pymunk = toward -z
         out = self.loads[: self.n]
         out[:, self.load_cols[0]], out[:, self.load_cols[1]], out[:, self.load_cols[2]] = force[:, 0], force[:, 1], torque
         self.out.set_float_buf(self.loads.tobytes())
         self._pm.batch.set_space_bodies(self.space, self.f_load, self.out)
+
+    def _added_mass_rates(self, vel, omega, angle, normal):
+        """The velocity terms of the links' added mass that the joint-space M_a q_dd leaves out,
+        force (n, 2) at the link centres and torque (n,), pymunk units.
+
+        The added mass is the fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md), force
+        -d/dt(m_a v_n n) and Munk couple -m_a v_n v_t. On a link of added mass m = m_a l, with
+        t = (cos, sin), n = dt/dangle and dn/dt = -w t: -m (a.n) n + m w (v_t n + v_n t) at the centre
+        and the couple -m v_t v_n. M_a q_dd holds -m (J q_dd . n) n; a.n adds the centre's convective
+        acceleration n_k . J_dot q_d = -sum_{j<k} w_j^2 l_j (t_j . n_k), t_j . n_k = sin(a_j - a_k).
+        """
+        tangent = normal[:, ::-1] * np.array([1.0, -1.0])
+        vt, vn = np.einsum("ij,ij->i", vel, tangent), np.einsum("ij,ij->i", vel, normal)
+        lever = np.tril(np.sin(angle[None, :] - angle[:, None]), -1)  # [k, j] = t_j . n_k, j < k
+        convective = -lever @ (omega**2 * self.lengths / self.u.L)
+        m = self.ma_links
+        force = (m * (omega * vt - convective))[:, None] * normal + (m * omega * vn)[:, None] * tangent
+        return force, -m * vt * vn
 
     def _drag(self, vel: np.ndarray, omega: np.ndarray, normal: np.ndarray):
         """Quadratic drag on each link from its local normal velocity, 3-point Gauss along the link.
