@@ -1,6 +1,7 @@
 """The general contact reference (trhbench.contact) against closed forms and an independent solver."""
 import math
 import time
+import tomllib
 
 import numpy as np
 import pytest
@@ -148,3 +149,123 @@ def test_wrap_edge_is_a_body_contact():
     sc = spec.load("scenarios/wrap_edge.toml")
     shape = model.equilibrium(sc, sc.simulation.duration)
     assert shape.contact.count("obstacle") == 1 and "edge" in shape.contact and "(tip)" not in shape.contact
+
+
+# ----------------------------------------------------------------------------- Coulomb friction (issue 17)
+
+LAND = 2.2  # tip angle [rad] of the free arc at which the tip meets the wall
+RAMP = "{ times = [0, 0.3], values = ['0 N*m', '30 mN*m'] }"
+
+
+def wall(mu, length=0.1, radius=0.003):
+    """A wall behind the tip whose +x face the free arc's tip (uniform moment) meets at tip angle LAND."""
+    u, v = length * math.sin(LAND) / LAND, length * (1 - math.cos(LAND)) / LAND
+    return f"[[obstacles]]\nsize = [0.02, 0.04, 0.08]\nposition = [{u - radius - 0.01}, 0, {0.01 - v - 0.04}]\nfriction = {mu}\n"
+
+
+def landing(scenario):
+    """Where the free circular arc's tip meets the wall, scaled (u, v) = (x, -z) / L."""
+    return np.array([math.sin(LAND) / LAND, (1 - math.cos(LAND)) / LAND])
+
+
+def tip_bvp(scenario, tip_bc, n_params, guess_force=(0.0, 0.0)):
+    """solve_bvp of the elastica under the final end moment and a tip force of the finger's tip
+    (gravity off); `tip_bc(yb, p)` gives the tip conditions, `force(p)` the force on the finger.
+    Returns the solution (sigma = s / L; phi, kappa, u, v scaled by L)."""
+    f = scenario.finger
+    mu = model.Actuation(scenario).moment(0.3, 0.0) * f.length / f.bending_stiffness
+
+    def rhs(sig, y, p):
+        fu, fv = tip_bc.force(p)
+        return np.vstack([y[1], -(np.cos(y[0]) * fv - np.sin(y[0]) * fu), np.cos(y[0]), np.sin(y[0])])
+
+    def bc(ya, yb, p):
+        return np.concatenate([[ya[0], ya[2], ya[3], yb[1] - mu], tip_bc(yb, p)])
+
+    sig = np.linspace(0, 1, 101)
+    y0 = np.vstack([LAND * sig, np.full_like(sig, LAND), np.sin(LAND * sig) / LAND, (1 - np.cos(LAND * sig)) / LAND])
+    sol = solve_bvp(rhs, bc, sig, y0, p=list(guess_force)[:n_params], tol=1e-10, max_nodes=100000)
+    assert sol.success, sol.message
+    return sol
+
+
+class Pinned:
+    """Tip held at the landing point, free to rotate: the force (Fu, Fv) on the finger is unknown."""
+
+    def __init__(self, anchor):
+        self.anchor = anchor
+
+    def __call__(self, yb, p):
+        return yb[2:4] - self.anchor
+
+    def force(self, p):
+        return p[0], p[1]
+
+
+class Sliding:
+    """Tip on the wall's face u = u_face, pushed by N (1, c) with c = +-mu (friction along +v)."""
+
+    def __init__(self, u_face, c):
+        self.u_face, self.c = u_face, c
+
+    def __call__(self, yb, p):
+        return np.array([yb[2] - self.u_face])
+
+    def force(self, p):
+        return p[0], self.c * p[0]
+
+
+def on_obstacle(scenario, force_on_finger):
+    """Force on the obstacle, world (x, z) [N], from a scaled force on the finger in (u, v)."""
+    f = scenario.finger
+    fu, fv = force_on_finger
+    return -np.array([fu, -fv]) * f.bending_stiffness / f.length**2
+
+
+def path_contacts(scenario, n_steps=40):
+    """ContactPath along the ramp: the final shape and the tip contact at every step with contact."""
+    path = contact.ContactPath(scenario)
+    seen = []
+    for t in np.linspace(0.0, 0.3, n_steps + 1):
+        shape = path.step(float(t))
+        seen += path.contacts()
+    return shape, seen
+
+
+def test_vanishing_friction_gives_the_frictionless_result():
+    text = open("scenarios/grasp_cube.toml").read().replace("friction = 0.0", "friction = 1e-9")
+    sc = spec.from_dict(tomllib.loads(text))
+    frictionless = spec.load("scenarios/grasp_cube.toml")
+    exact = model.equilibrium(frictionless, 1.0)  # solve_bvp, frictionless tip on face
+    discrete = contact.equilibrium(frictionless, 1.0)
+    rough = model.equilibrium(sc, 1.0)  # QuasiStatic takes the Coulomb path
+    assert rough.contact.startswith("Coulomb contact")
+    assert rough.tip_angle == pytest.approx(discrete.tip_angle, rel=1e-8)
+    assert rough.contact_force == pytest.approx(discrete.contact_force, rel=1e-7, abs=1e-9)
+    assert rough.tip_angle == pytest.approx(exact.tip_angle, rel=1e-3)
+
+
+def test_a_tip_that_must_stick_gives_the_pinned_elastica():
+    sc = moment_scenario(RAMP, obstacles=wall(2.0))
+    shape, seen = path_contacts(sc)
+    assert seen and all(c["state"] == "stick" for c in seen)
+    assert all(np.linalg.norm(c["tangential_force"]) < 2.0 * c["normal_force_n"] for c in seen)
+    sol = tip_bvp(sc, Pinned(landing(sc)), 2)
+    assert shape.tip_angle == pytest.approx(sol.sol(1.0)[0], rel=1e-3)
+    assert shape.contact_force[[0, 2]] == pytest.approx(on_obstacle(sc, sol.p), rel=1e-3)
+
+
+def test_a_tip_that_must_slide_has_the_coulomb_force_throughout():
+    mu = 0.3
+    sc = moment_scenario(RAMP, obstacles=wall(mu))
+    shape, seen = path_contacts(sc)
+    sliding = [c for c in seen if c["state"] == "slip"]
+    assert len(sliding) == len(seen) > 5
+    for c in sliding:
+        assert np.linalg.norm(c["tangential_force"]) == pytest.approx(mu * c["normal_force_n"], rel=1e-9)
+    u_face = landing(sc)[0]
+    # friction opposes the slide: of the two directions, keep the one the tip's displacement opposes
+    sols = {c: tip_bvp(sc, Sliding(u_face, c), 1, (0.5,)) for c in (mu, -mu)}
+    c, sol = next((c, s) for c, s in sols.items() if c * (s.sol(1.0)[3] - landing(sc)[1]) < 0)
+    assert shape.tip_angle == pytest.approx(sol.sol(1.0)[0], rel=1e-3)
+    assert shape.contact_force[[0, 2]] == pytest.approx(on_obstacle(sc, (sol.p[0], c * sol.p[0])), rel=1e-3)

@@ -1,4 +1,4 @@
-"""Static reference for frictionless contact anywhere along the finger (issue 22).
+"""Static reference for contact anywhere along the finger (issue 22), with Coulomb friction (issue 17).
 
 The rounded finger (radius h/2) against fixed boxes, with unilateral contact on faces, edges and
 corners, several at once, opening and closing along the load path.
@@ -18,6 +18,17 @@ The flexor's M depends on the tip angle theta, so it is not a potential: the equ
 the equilibrium (KKT) equations with theta as an unknown, by Newton with the exact Jacobian, the set
 of active contacts updated until the multipliers are >= 0 and nothing penetrates (active-set
 method), warm-started along the load path.
+
+Coulomb friction (issue 17), on node contacts with a box face (the tip, or the finger's side on a
+face): a contact sticks where it lands (its anchor, interpolated along the step that closed it) and
+slides when |T| would exceed mu N. Each load step is a return mapping: a trial in which every
+frictional contact's centreline node is held at its anchor along the face (an equality constraint,
+the tangential force T its multiplier, the node free to rotate); a contact whose trial |T| > mu N
+slides instead, with T = mu N in the trial's direction (so opposing the slip), kept only while the
+node's tangential displacement from its anchor opposes T; a sliding contact's anchor moves to where
+the step leaves it. Friction acts at the centreline node: the rolling of the rounded tip's cap
+(h/2 times its rotation) is not modelled. Friction at a box edge or corner is not modelled either:
+such a contact with mu > 0 is outside the reference's range.
 
 Internally lengths are scaled by L, moments by EI / L and forces by EI / L^2, in (u, v) = (x, -z).
 """
@@ -40,6 +51,28 @@ MAX_SUBSTEP_DEPTH = 10
 NORMALS = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # -u, +u, -v, +v faces
 
 
+@dataclass(frozen=True)
+class Grip:
+    """Friction state of one face contact: the anchor (scaled u, v) and unit tangent of the face, and
+    `coef` = None while sticking, else the friction force on the finger per unit normal force along
+    the tangent (+-mu, sliding)."""
+
+    anchor: np.ndarray
+    tangent: np.ndarray
+    mu: float
+    coef: float | None = None
+
+
+def _stick_key(c):
+    """The active-set key of contact c's tangential (stick) constraint."""
+    return ("stick",) + tuple(c[1:])
+
+
+def _parent(key):
+    """The normal contact a stick key belongs to."""
+    return ("node",) + tuple(key[1:])
+
+
 class NotConverged(Exception):
     """A Newton solve or active-set search of one load step failed (the step is then split)."""
 
@@ -51,6 +84,8 @@ class State:
     phi: np.ndarray
     theta: float
     active: dict = field(default_factory=dict)  # constraint tuple -> scaled contact force
+    grips: dict = field(default_factory=dict)  # frictional node contact -> Grip
+    load: tuple = (0.0, 0.0)  # (time [s], fraction) it is the equilibrium of; (0, 0) the unloaded rod
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -99,8 +134,9 @@ class DiscreteRod:
         self.q = np.array([w[0], -w[2]]) * self.L**3 / self.EI  # scaled (u, v) load per length
         self.lever = 1.0 - (np.arange(self.n) + 0.5) * self.ds  # length beyond each midpoint
         self.radius = f.thickness / 2 / self.L
-        self.boxes = [(b.x_lo / self.L, b.x_hi / self.L, -b.z_hi / self.L, -b.z_lo / self.L, b.index)
-                      for b in physics.in_plane_boxes(scenario)]
+        boxes = physics.in_plane_boxes(scenario)
+        self.boxes = [(b.x_lo / self.L, b.x_hi / self.L, -b.z_hi / self.L, -b.z_lo / self.L, b.index) for b in boxes]
+        self.friction = [b.friction for b in boxes]
         self.K = self._stiffness()
 
     def _stiffness(self):
@@ -159,6 +195,16 @@ class DiscreteRod:
             v[:k] = self.ds * (nu[:k] @ perp)
             terms.append((1.0 / dist, v))
         return dist - self.radius, grad, diag, terms
+
+    def tangent_gap(self, c, grip, frame):
+        """Tangential displacement of node k from its anchor along the face (scaled), its gradient in
+        phi and the diagonal of its Hessian (node k moves by ds nu_j per unit phi_j, j < k)."""
+        t, nu, nodes, _ = frame
+        k, tau = c[1], grip.tangent
+        grad, diag = np.zeros(self.n), np.zeros(self.n)
+        grad[:k] = self.ds * (nu[:k] @ tau)
+        diag[:k] = -self.ds * (t[:k] @ tau)
+        return float(tau @ (nodes[k] - grip.anchor)), grad, diag
 
     def _edge_gap(self, c, frame):
         # distance a = nu_k . (corner - node_{k-1}) of a box corner from the line of segment k
@@ -219,7 +265,7 @@ class DiscreteRod:
 
     # ------------------------------------------------------------------------- equilibrium
 
-    def newton_step(self, load, phi, theta, active, lam):
+    def newton_step(self, load, phi, theta, active, lam, grips=None):
         """Residual norm and Newton step (dphi, dtheta, dlambda) of the KKT equations.
 
         The tip-angle equation is eliminated; the phi block is tridiagonal plus low rank, solved
@@ -242,8 +288,7 @@ class DiscreteRod:
         G, g, terms = np.zeros((m, n)), np.zeros(m), []
         B = np.zeros((m, n))  # d(residual) / d(multiplier): G plus the cell correction of edge contacts
         for i, c in enumerate(active):
-            g[i], G[i], diag, rank_one = self.constraint(c, frame)
-            B[i] = G[i] + self.cell_correction(c, frame)
+            g[i], G[i], diag, rank_one, B[i] = self._row(c, frame, grips or {})
             r_phi -= lam[i] * B[i]
             rhs += lam[i] * B[i]
             main -= lam[i] * diag
@@ -253,6 +298,20 @@ class DiscreteRod:
         dlam = _small_solve(G @ y[:, 1:], -g - G @ y[:, 0]) if m else np.zeros(0)
         dphi = y[:, 0] + y[:, 1:] @ dlam
         return norm, dphi, (dphi[-1] - r_theta) / c_theta, dlam
+
+    def _row(self, c, frame, grips):
+        """One contact's gap, its gradient, Hessian (diagonal, rank-one terms) and the gradient its
+        multiplier acts along (the gap's, plus a sliding contact's friction along the tangent)."""
+        if c[0] == "stick":
+            g, grad, diag = self.tangent_gap(_parent(c), grips[_parent(c)], frame)
+            return g, grad, diag, [], grad
+        g, grad, diag, rank_one = self.constraint(c, frame)
+        acts = grad + self.cell_correction(c, frame)
+        grip = grips.get(c)
+        if grip is not None and grip.coef is not None:
+            _, t_grad, t_diag = self.tangent_gap(c, grip, frame)
+            acts, diag = acts + grip.coef * t_grad, diag + grip.coef * t_diag
+        return g, grad, diag, rank_one, acts
 
     def cell_correction(self, c, frame):
         """Generalised force per unit multiplier that makes a point force inside a joint's cell exact.
@@ -275,11 +334,11 @@ class DiscreteRod:
             out[joint - 1] = extra * self.K[joint]
         return out
 
-    def newton(self, load, start: State, active, lam0):
+    def newton(self, load, start: State, active, lam0, grips=None):
         """Equilibrium with `active` contacts closed, from `start`: (phi, theta, multipliers)."""
         phi, theta, lam = start.phi.copy(), start.theta, np.asarray(lam0, float).copy()
         for _ in range(25):
-            norm, dphi, dtheta, dlam = self.newton_step(load, phi, theta, active, lam)
+            norm, dphi, dtheta, dlam = self.newton_step(load, phi, theta, active, lam, grips)
             if norm < RESIDUAL:
                 return phi, theta, lam
             if not np.all(np.isfinite(dphi)):
@@ -291,19 +350,74 @@ class DiscreteRod:
     def solve(self, load, start: State) -> State:
         """Equilibrium at load = (time [s], fraction of that load) from the converged `start`,
         with its contact set updated."""
-        active = dict(start.active)
+        active, grips = _trial_stick(start)
         for _ in range(MAX_ACTIVE_SET_PASSES):
             cons = list(active)
-            phi, theta, lam = self.newton(load, start, cons, np.array([active[c] for c in cons]))
+            phi, theta, lam = self.newton(load, start, cons, np.array([active[c] for c in cons]), grips)
             active = dict(zip(cons, lam))
             frame = self.frame(phi)
+            if self._stick_or_slip(active, grips, frame):  # first: a held contact may pull only while stuck
+                continue
             if self._drop_one(active, frame):
+                _prune(active, grips)
                 continue
             new = [c for g, c in self.violations(frame) if g < -FEASIBILITY and c not in active]
             if not new:
-                return State(phi, theta, active)
-            active.update({c: 0.0 for c in _one_per_zone(new)})
+                return State(phi, theta, active, _moved_anchors(grips, frame), load)
+            for c in _one_per_zone(new):
+                self._grip(c, active, grips, start, (load, phi))
+                active[c] = 0.0
         raise NotConverged("active set did not settle")
+
+    def _grip(self, c, active, grips, start, trial):
+        """Give a newly closed contact on a frictional box its anchor: where its node landed."""
+        mu = self.friction[c[2]]
+        if mu <= 0:
+            return
+        node = self.frame(trial[1])[2][c[1]]
+        if c[0] != "node" or np.any(_point_box(node, self.boxes[c[2]])[2]):
+            raise ModelRangeError("friction at a box edge or corner is not modelled by the reference "
+                                  "(it models Coulomb friction on a box face)")
+        n = _point_box(node, self.boxes[c[2]])[1]
+        grips[c] = Grip(self._landing(c, start, trial, active, grips), np.array([-n[1], n[0]]), mu)
+        active[_stick_key(c)] = 0.0
+
+    def _landing(self, c, start, trial, active, grips):
+        """Where node c[1] meets the box during the step: the load fraction at which its gap is zero
+        (Illinois regula falsi between the step's start and the trial, with the trial's contacts)."""
+        gap = lambda phi: _point_box(self.frame(phi)[2][c[1]], self.boxes[c[2]])[0] - self.radius
+        cons = list(active)
+        lam = np.array([active[a] for a in cons])
+        mix = lambda x: tuple(a + x * (b - a) for a, b in zip(start.load, trial[0]))
+        (a, ga), (b, gb), phi = (0.0, gap(start.phi)), (1.0, gap(trial[1])), start.phi
+        for _ in range(40):
+            if ga <= FEASIBILITY or abs(b - a) < 1e-12:
+                break
+            x = b - gb * (b - a) / (gb - ga)
+            phi = self.newton(mix(x), start, cons, lam, grips)[0]
+            gx = gap(phi)
+            if abs(gx) < FEASIBILITY:
+                break
+            (a, ga), (b, gb) = ((b, gb), (x, gx)) if gx * gb < 0 else ((a, ga / 2), (x, gx))
+        return self.frame(phi)[2][c[1]].copy()
+
+    def _stick_or_slip(self, active, grips, frame) -> bool:
+        """Coulomb's law on the trial: stuck contacts with |T| > mu N slide (T = mu N, same sign);
+        sliding ones whose displacement does not oppose T stick again. True if any changed."""
+        changed = False
+        for c, grip in list(grips.items()):
+            normal = active[c]
+            if grip.coef is None:
+                tangential = active[_stick_key(c)]
+                if abs(tangential) > grip.mu * normal * (1 + 1e-9) + RESIDUAL:
+                    grips[c] = Grip(grip.anchor, grip.tangent, grip.mu, grip.mu * np.sign(tangential))
+                    del active[_stick_key(c)]
+                    changed = True
+            elif grip.coef * self.tangent_gap(c, grip, frame)[0] > FEASIBILITY:
+                grips[c] = Grip(grip.anchor, grip.tangent, grip.mu)
+                active[_stick_key(c)] = grip.coef * normal
+                changed = True
+        return changed
 
     def _drop_one(self, active, frame) -> bool:
         """Open the contact pulling the most (multiplier < 0), or an edge whose foot left its segment."""
@@ -311,11 +425,34 @@ class DiscreteRod:
             if c[0] == "edge" and not 0.0 <= self.foot(c, frame) <= 1.0:
                 del active[c]
                 return True
-        worst = min(active, key=active.get, default=None)
+        worst = min((c for c in active if c[0] != "stick"), key=active.get, default=None)
         if worst is not None and active[worst] < 0:
             del active[worst]
             return True
         return False
+
+
+def _trial_stick(start: State):
+    """A step's trial: every frictional contact held at its anchor (return mapping)."""
+    active, grips = dict(start.active), {}
+    for c, grip in start.grips.items():
+        grips[c] = Grip(grip.anchor, grip.tangent, grip.mu)
+        if grip.coef is not None:
+            active[_stick_key(c)] = grip.coef * active[c]
+    return active, grips
+
+
+def _prune(active, grips):
+    """Forget the friction of contacts that opened."""
+    for c in [c for c in grips if c not in active]:
+        del grips[c]
+        active.pop(_stick_key(c), None)
+
+
+def _moved_anchors(grips, frame):
+    """Grips after a converged step: a sliding contact is anchored where the step left it."""
+    nodes = frame[2]
+    return {c: g if g.coef is None else Grip(nodes[c[1]].copy(), g.tangent, g.mu, g.coef) for c, g in grips.items()}
 
 
 def _woodbury(main, off, terms, rhs):
@@ -395,15 +532,32 @@ class ContactPath:
         mu = rod.mu(self.load, st.theta)[0]
         return physics.Shape(np.linspace(0, rod.L, rod.n + 1), frame[2][:, 0] * rod.L, -frame[2][:, 1] * rod.L,
                            _node_curvature(rod, st.phi, mu) / rod.L, st.theta,
-                           self.contact_force(frame), _describe(rod, st.active, frame))
+                           self.contact_force(frame), _describe(rod, st, frame))
 
     def contact_force(self, frame) -> np.ndarray:
         """Net force of the finger on the obstacles, world (x, y, z) [N]."""
-        total = np.zeros(2)
-        for c, lam in self.state.active.items():
-            total += lam * _direction(self.rod, c, frame)
-        scale = self.rod.EI / self.rod.L**2
-        return np.array([total[0], 0.0, -total[1]]) * scale
+        return sum((c["normal_force_n"] * np.asarray(c["normal"]) + np.asarray(c["tangential_force"])
+                    for c in self.contacts(frame)), np.zeros(3))
+
+    def contacts(self, frame=None) -> list[dict]:
+        """Each closed contact's force on its obstacle, world frame [N]: obstacle index, unit normal
+        into the obstacle, normal force (>= 0), tangential force vector and "stick"/"slip"/"frictionless"."""
+        rod, st = self.rod, self.state
+        frame = rod.frame(st.phi) if frame is None else frame
+        world = lambda w: np.array([w[0], 0.0, -w[1]])
+        scale = rod.EI / rod.L**2
+        out = []
+        for c, lam in st.active.items():
+            if c[0] == "stick":
+                continue
+            grip = st.grips.get(c)
+            on_finger = 0.0 if grip is None else (st.active[_stick_key(c)] if grip.coef is None else grip.coef * lam)
+            tangential = -on_finger * grip.tangent if grip is not None else np.zeros(2)
+            state = "frictionless" if grip is None else ("stick" if grip.coef is None else "slip")
+            out.append({"obstacle": rod.boxes[c[2]][4], "normal": world(_direction(rod, c, frame)).tolist(),
+                        "normal_force_n": float(lam * scale), "tangential_force": (world(tangential) * scale).tolist(),
+                        "state": state})
+        return out
 
 
 def _direction(rod, c, frame):
@@ -442,14 +596,18 @@ def _feature(rod, c, frame):
     return {(0, -1): "top face", (0, 1): "bottom face", (-1, 0): "-x face", (1, 0): "+x face"}[tuple(n.astype(int))]
 
 
-def _describe(rod, active, frame) -> str:
+def _describe(rod, state, frame) -> str:
     """Human-readable list of the closed contacts, e.g. 'obstacle 0 edge at s = 71.5 mm'."""
-    if not active:
+    normal = [c for c in state.active if c[0] != "stick"]
+    if not normal:
         return "none"
-    items = sorted((rod.boxes[c[2]][4], _feature(rod, c, frame), c[1] - (0.5 if c[0] == "edge" else 0)) for c in active)
-    text = [f"obstacle {b} {feat} at s = {k * rod.ds * rod.L * 1e3:.1f} mm" + (" (tip)" if k == rod.n else "")
-            for b, feat, k in items]
-    return f"frictionless contact (discrete elastica, N = {rod.n}): " + "; ".join(text)
+    slip = lambda c: "" if c not in state.grips else (" sticking" if state.grips[c].coef is None else " sliding")
+    items = sorted((rod.boxes[c[2]][4], _feature(rod, c, frame), c[1] - (0.5 if c[0] == "edge" else 0), slip(c))
+                   for c in normal)
+    text = [f"obstacle {b} {feat} at s = {k * rod.ds * rod.L * 1e3:.1f} mm" + (" (tip)" if k == rod.n else "") + how
+            for b, feat, k, how in items]
+    kind = "Coulomb contact" if state.grips else "frictionless contact"
+    return f"{kind} (discrete elastica, N = {rod.n}): " + "; ".join(text)
 
 
 def equilibrium(scenario: Scenario, t: float, n_segments: int = 200, n_path: int = 40) -> physics.Shape:

@@ -147,7 +147,8 @@ class QuasiStatic:
     inflated by half the finger thickness (a rounded rod against a box), solved exactly with
     solve_bvp. Once the finger meets an obstacle any other way (body, edge, several contacts), the
     path is replayed from its first step by the general contact reference (`trhbench.contact`, a
-    discretised elastica with unilateral contacts), which then carries it on.
+    discretised elastica with unilateral contacts), which then carries it on. With friction on any
+    obstacle the general reference (Coulomb contact along the load path) is used from the start.
     """
 
     def __init__(self, scenario: Scenario):
@@ -156,6 +157,8 @@ class QuasiStatic:
         self.solves = 0
         self.times: list[float] = []
         self.general = None  # trhbench.contact.ContactPath once the tip-on-face model no longer holds
+        if any(b.friction > 0 for b in physics.in_plane_boxes(scenario)):
+            self.general = contact.ContactPath(scenario)  # the tip-on-face model is frictionless
 
     def step(self, t: float) -> Shape:
         if self.general is None:
@@ -168,6 +171,17 @@ class QuasiStatic:
             self.solves = self.general.solves
         self.times.append(t)
         return shape
+
+    def contacts(self) -> list[dict]:
+        """The current contacts' forces on the obstacles (contact.ContactPath.contacts), world [N]."""
+        if self.general is not None:
+            return self.general.contacts()
+        if self.face is None or self.contact_sol is None:
+            return []
+        (nu, nv), _, label = self.face
+        force = self.contact_sol.p[1] * self.scenario.finger.bending_stiffness / self.scenario.finger.length**2
+        return [{"obstacle": int(label.rsplit(" ", 1)[1]), "normal": [-nu, 0.0, nv], "normal_force_n": float(force),
+                 "tangential_force": [0.0, 0.0, 0.0], "state": "frictionless"}]
 
     def _switch_to_general(self):
 

@@ -20,7 +20,7 @@ from trhbench import model
 from trhbench.spec import Scenario
 from trhbench.torque import ModelRangeError
 
-VERSION = 2  # bump when a reference's numerics change: cached references of older versions are recomputed
+VERSION = 3  # bump when a reference's numerics change: cached references of older versions are recomputed
 STATIC_MODEL = "planar elastica (solve_bvp), load-path continuation"
 DISCRETE_MODEL = "discrete elastica with unilateral contact (trhbench.contact), load-path continuation"
 COARSE_PATH = 20  # load steps of the coarser continuation that bounds the static reference's path error
@@ -38,7 +38,7 @@ def static(scenario: Scenario) -> dict:
     error = {"tip_angle_deg": abs(math.degrees(fine.tip_angle - coarse.tip_angle)),
              "contact_force_n": abs(force - float(np.linalg.norm(coarse.contact_force))),
              "how": f"difference from a {COARSE_PATH}-step load path (the reference uses 40); solve_bvp tol 1e-8"}
-    discrete = fine.contact.startswith("frictionless contact (discrete")
+    discrete = "(discrete elastica" in fine.contact  # frictionless or Coulomb
     if discrete:  # the two error sources add: load path, and segments
         extra = _discretisation_error(scenario, t_end)
         error = {k: error[k] + extra[k] if k != "how" else extra[k] for k in error}
