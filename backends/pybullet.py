@@ -252,18 +252,48 @@ class PybulletChain(Backend):
         phi = q.cumsum()
         e = np.exp(-1j * phi)
         lever_force = self.weight_lever
+        couple = 0.0
         if self.fluid:
             normal = 1j * e
-            v_normal = (np.conj(normal) * kin.centre_velocities(e, v)).real
+            centre = kin.centre_velocities(e, v)
+            v_normal = (np.conj(normal) * centre).real
             drag = -self.drag_factor * np.abs(v_normal) * v_normal * normal
+            if self.added_mass.any():
+                rates, munk = self._added_mass_rates(phi, e, centre, v.cumsum())
+                drag = drag + rates
+                couple = munk[::-1].cumsum()[::-1]  # a couple on link k turns every joint i <= k
             lever_force = lever_force + self.lengths * kin.beyond(drag)
-        load = self.actuation.moment(t, float(phi[-1])) + kin.link_torques(e, lever_force)
+        load = self.actuation.moment(t, float(phi[-1])) + kin.link_torques(e, lever_force) + couple
         rhs = self.joint_mass @ v + dt * (load - self.k_joint * q)
+        if self.fluid and self.added_mass.any():
+            # the added mass' torque below uses the predicted acceleration: it must include the chain's
+            # centrifugal torques, which Bullet applies itself (else against the structural mass alone,
+            # 1 + m_a / mu times too strongly): J^T of -m J_dot v at the link centres
+            spin = self.lengths * v.cumsum() ** 2 * e
+            centrifugal = -self.mass * -(spin.cumsum() - 0.5 * spin)
+            rhs += dt * kin.link_torques(e, self.lengths * kin.beyond(centrifugal))
         v_end = self._held_contacts(rhs, kin.frames(q)[0]) if self.contacts else self.lhs_inv @ rhs
         tau = load - self.k_joint * (q + dt * v_end) - self.c_joint * v_end
         if self.fluid:
             tau -= self.added @ (v_end - v) / dt
         return tau
+
+    def _added_mass_rates(self, phi, e, centre, w):
+        """The velocity terms of the links' added mass that the joint-space M_a v_dot leaves out:
+        forces at the link centres (complex x + i z) [N] and couples conjugate to phi [N*m], (n,).
+
+        The added mass is the fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md), force
+        -d/dt(m_a v_n n), Munk couple -m_a v_n v_t. Per link (m = m_a l, t = e, n = dt/dphi = -i e,
+        dn/dt = -w t): -m (a.n) n + m w (v_t n + v_n t) and the couple -m v_t v_n; M_a v_dot holds
+        -m (J v_dot . n) n, a.n adds n_k . J_dot v = -sum_{j<k} w_j^2 l_j (t_j . n_k),
+        t_j . n_k = sin(phi_j - phi_k).
+        """
+        n = -1j * e
+        vt, vn = (np.conj(e) * centre).real, (np.conj(n) * centre).real
+        lever = np.tril(np.sin(phi[None, :] - phi[:, None]), -1)
+        convective = -lever @ (w**2 * self.lengths)
+        m = self.added_mass
+        return m * ((w * vt - convective) * n + w * vn * e), -m * vt * vn
 
     def _held_contacts(self, rhs: np.ndarray, o: np.ndarray) -> np.ndarray:
         """End-of-step joint rates with the last step's contact points held along their normals.
