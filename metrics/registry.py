@@ -82,6 +82,26 @@ def _force_ref(ctx) -> float | None:
     return ctx.ref.contact_force_n if ctx.scenario.obstacles else None
 
 
+def _along(ctx, tangent: bool) -> float | None:
+    """The engine's net contact force [N] along the reference's contact normal into the obstacles
+    (force-weighted mean of its contacts' normals), or along its tangent (n_z, 0, -n_x)."""
+    f, n = ctx.final.get("contact_force_n"), getattr(ctx.ref, "contact_normal", None)
+    if f is None or n is None or not ctx.scenario.obstacles:
+        return None
+    direction = np.array([n[2], 0.0, -n[0]]) if tangent else n
+    return float(np.asarray(f, float) @ direction)
+
+
+def _part_ref(ctx, tangent: bool) -> float | None:
+    if not ctx.scenario.obstacles:
+        return None
+    return ctx.ref.contact_tangential_force_n if tangent else ctx.ref.contact_normal_force_n
+
+
+def _difference(a, b):
+    return None if a is None or b is None else a - b
+
+
 def _rtf(ctx) -> float | None:
     wall = ctx.timing.get("wall_s") or 0.0
     return ctx.timing["sim_time_s"] / wall if wall > 0 else None
@@ -121,6 +141,24 @@ _ALL = [
            "the static reference's contact force", _force_ref, label="ref [N]"),
     Metric("contact_force_error_pct", "%", FINAL, "zero", "{:+.1f}", 0.5,
            "100 (F - F_ref) / |F_ref|", lambda ctx: _pct(ctx.force_n, _force_ref(ctx)), label="force err [%]"),
+    Metric("contact_normal_force_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the net contact force along the reference's contact normal n into the obstacles (for several "
+           "contacts the force-weighted mean normal, sum N_i n_i / |sum N_i n_i|), at the final time",
+           lambda ctx: _along(ctx, False), label="F_n [N]"),
+    Metric("contact_normal_force_ref_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the static reference's net force along its contact normal", lambda ctx: _part_ref(ctx, False)),
+    Metric("contact_normal_force_error_pct", "%", FINAL, "zero", "{:+.1f}", 0.5,
+           "100 (F_n - F_n,ref) / |F_n,ref|", lambda ctx: _pct(_along(ctx, False), _part_ref(ctx, False)),
+           label="F_n err [%]"),
+    Metric("contact_tangential_force_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the net contact force along the reference's contact tangent t = (n_z, 0, -n_x) (n turned +90 deg "
+           "about +y; friction), at the final time", lambda ctx: _along(ctx, True), label="F_t [N]"),
+    Metric("contact_tangential_force_ref_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the static reference's net force along its contact tangent (0 for frictionless contact)",
+           lambda ctx: _part_ref(ctx, True)),
+    Metric("contact_tangential_force_error_n", "N", FINAL, "zero", "{:+.4f}", 0.001,
+           "F_t - F_t,ref, in newtons (the reference's may be 0)",
+           lambda ctx: _difference(_along(ctx, True), _part_ref(ctx, True)), label="F_t err [N]"),
     Metric("traj_rms_error_pct", "%", SERIES, "lower", "{:.2f}", 0.1,
            "RMS over the output times of theta(t) - theta_ref(t) against the dynamic reference, over the "
            "largest |theta_ref| (the final angle for a monotone response, the start angle for a release)",

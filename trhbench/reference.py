@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from trhbench import model
+from trhbench import model, physics
 from trhbench.spec import Scenario
 from trhbench.torque import ModelRangeError
 
@@ -30,7 +30,7 @@ def static(scenario: Scenario) -> dict:
     """The static reference as a dict: final state, contact, and the error estimate [deg, N]."""
     t_end = scenario.simulation.duration
     try:
-        fine = model.equilibrium(scenario, t_end)
+        fine, contacts = _final_with_contacts(scenario, t_end)
         coarse = model.equilibrium(scenario, t_end, n_path=COARSE_PATH)
     except ModelRangeError as exc:
         return {"problem": str(exc)}
@@ -44,8 +44,32 @@ def static(scenario: Scenario) -> dict:
         error = {k: error[k] + extra[k] if k != "how" else extra[k] for k in error}
     return {"tip_angle_deg": math.degrees(fine.tip_angle), "contact_force_n": force, "contact": fine.contact,
             "model": DISCRETE_MODEL if discrete else STATIC_MODEL, "error": error,
+            **components(fine.contact_force, contacts),
             "shape": {"s_m": fine.s.tolist(), "x_m": fine.x.tolist(), "z_m": fine.z.tolist(),
                       "curvature_1pm": fine.curvature.tolist()}}
+
+
+def _final_with_contacts(scenario: Scenario, t_end: float):
+    """model.equilibrium's load path, keeping the final contacts' forces (QuasiStatic.contacts)."""
+    knots = [k for k in physics.schedule_knots(scenario) if k < t_end]
+    path = model.QuasiStatic(scenario)
+    for t in np.union1d(np.linspace(0.0, t_end, 41), knots):
+        shape = path.step(float(t))
+    return shape, path.contacts()
+
+
+def components(net, contacts: list[dict]) -> dict:
+    """The net force on the obstacles [N] split along the contact normal: the force-weighted mean
+    of the contacts' unit normals into the obstacles, sum N_i n_i / |sum N_i n_i| (world frame);
+    the tangent is that normal turned +90 deg about +y, (n_z, 0, -n_x). Also each contact's forces."""
+    pushed = sum((c["normal_force_n"] * np.asarray(c["normal"]) for c in contacts), np.zeros(3))
+    if not np.linalg.norm(pushed) > 0:
+        return {"contact_normal": None, "contact_normal_force_n": None, "contact_tangential_force_n": None,
+                "contacts": contacts}
+    n = pushed / np.linalg.norm(pushed)
+    net = np.asarray(net, float)
+    return {"contact_normal": n.tolist(), "contact_normal_force_n": float(net @ n),
+            "contact_tangential_force_n": float(net @ np.array([n[2], 0.0, -n[0]])), "contacts": contacts}
 
 
 def _discretisation_error(scenario: Scenario, t_end: float) -> dict:
@@ -109,6 +133,22 @@ class Reference:
     def contact_force_n(self) -> float | None:
         """Final net contact force of the static reference [N]."""
         return self.data.get("contact_force_n")
+
+    @property
+    def contact_normal(self) -> np.ndarray | None:
+        """Unit contact normal into the obstacles, world (x, y, z) (force-weighted mean; `components`)."""
+        n = self.data.get("contact_normal")
+        return None if n is None else np.asarray(n, float)
+
+    @property
+    def contact_normal_force_n(self) -> float | None:
+        """Final net contact force along the contact normal [N]."""
+        return self.data.get("contact_normal_force_n")
+
+    @property
+    def contact_tangential_force_n(self) -> float | None:
+        """Final net contact force along the contact tangent (n_z, 0, -n_x) [N]."""
+        return self.data.get("contact_tangential_force_n")
 
     @property
     def shape(self) -> dict | None:
