@@ -72,3 +72,14 @@ def pytest_configure(config):
 
     os.environ["TRHBENCH_CACHE"] = path = tempfile.mkdtemp(prefix="trhbench-test-cache-")
     config.add_cleanup(lambda: shutil.rmtree(path, ignore_errors=True))
+
+
+def observed(frame: dict):
+    """A Trace frame as an Observation of numpy arrays (what the engine reported at that time)."""
+    import numpy as np
+
+    from trhbench.backends.base import Observation
+
+    arr = lambda key: None if frame.get(key) is None else np.asarray(frame[key], float)
+    return Observation(arr("s_m"), arr("x_m"), arr("z_m"), frame["tip_angle_rad"], arr("contact_force_n"),
+                       arr("curvature_s_m"), arr("curvature_1pm"))
