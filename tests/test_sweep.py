@@ -141,3 +141,18 @@ def test_self_consistency_end_to_end_on_an_engine(tmp_path):
         assert "self-consistency" in (out / "sweep.md").read_text()
         return
     pytest.skip("no installed engine runs the out-of-plane gravity case")
+
+
+def test_trajectory_metric_judges_the_step_against_the_dynamic_reference(tmp_path):
+    """lagrangian at a loose and a tight tolerance: both scored against the dynamic reference; the
+    tolerance barely matters (the model's own constant-curvature error dominates), so both errors
+    are the same to a few percent and clearly above zero."""
+    (tmp_path / "short.toml").write_text(SHORT)
+    code = cli.main(["sweep", "--scenario", str(tmp_path / "short.toml"), "--grid", "lagrangian.rtol=1e-4,1e-8",
+                     "--metric", "trajectory", "--out", str(tmp_path / "t")])
+    assert code == 0
+    (group,) = json.loads((tmp_path / "t" / "sweep.json").read_text())["groups"]
+    assert group["accuracy"] == "reference"
+    errors = [c["error_pct"] for c in group["cases"]]
+    assert all(e is not None and e > 0 for e in errors)
+    assert errors[0] == pytest.approx(errors[1], rel=0.05)
