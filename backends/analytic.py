@@ -18,9 +18,9 @@ class QuasiStaticElastica(Backend):
     settings_schema = {"points": Integer(41, "centreline points reported", ge=3)}
     quasi_static = True
     models_buoyancy = models_obstacles = reports_contact_force = True
-    models_friction = models_out_of_plane_gravity = False
-    why_not = {"models_friction": "the reference's contact is frictionless",
-               "models_out_of_plane_gravity": "the reference is planar"}
+    models_friction = True  # Coulomb contact on box faces (trhbench.contact), through model.QuasiStatic
+    models_out_of_plane_gravity = False
+    why_not = {"models_out_of_plane_gravity": "the reference is planar"}
 
     @classmethod
     def version(cls) -> str:
