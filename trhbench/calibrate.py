@@ -258,7 +258,7 @@ class Evaluator:
         todo = list({k: v for k, v in zip(keys, values_list) if k not in self.cache}.items())
         self.reused += len(keys) - len(todo)
         numbered = [(self.simulations + i + 1, v) for i, (_, v) in enumerate(todo)]
-        run = self._inline if self.p.workers <= 1 or len(todo) <= 1 else self._spawned
+        run = self._inline if self.p.workers <= 1 else self._spawned
         for (key, _), out in zip(todo, run(numbered)):
             self.cache[key] = out
         self.simulations += len(todo)
@@ -274,11 +274,15 @@ class Evaluator:
         from trhbench.simulate import simulate
 
         scenario = scenario_at(self.p.data, self.p.source, self.names, values)
+        t0 = time.perf_counter()
         try:
             trace = simulate(scenario, self.p.backend, self.p.settings, quick=self.p.quick, times=self._times(scenario))
-        except (Unsupported, FloatingPointError, ValueError) as exc:
-            raise CalibrationError(f"{self.p.backend} at {self._show(values)}: {exc}") from None
-        return self._sample(trace.frames, values, number)
+        except Unsupported as exc:
+            raise CalibrationError(f"{self.p.backend} at {self._show(values)}: unsupported: {exc}") from None
+        except Exception as exc:  # any engine error ends the fit with its message, as a worker's failed row would
+            raise CalibrationError(f"{self.p.backend} at {self._show(values)}: {type(exc).__name__}: "
+                                   f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}") from None
+        return {**self._sample(trace.frames, values, number), "wall_s": time.perf_counter() - t0}
 
     def _spawned(self, numbered) -> list[dict]:
         with ThreadPoolExecutor(max_workers=self.p.workers) as pool:
@@ -287,13 +291,14 @@ class Evaluator:
     def _spawn_one(self, number: int, values) -> dict:
         from trhbench import runner
 
+        t0 = time.perf_counter()
         with tempfile.TemporaryDirectory(prefix="trhbench-calibrate-") as tmp:
             path = Path(tmp, "scenario.toml")
             path.write_text(dump_toml(with_values(self.p.data, self.names, values)), encoding="utf-8")
             raw = runner.spawn(runner.Case(str(path), self.p.backend, self.p.settings, self.p.quick, self.p.timeout_s))
         if raw["status"] != "ok":
             raise CalibrationError(f"{self.p.backend} at {self._show(values)}: {raw['status']}: {raw.get('message', '')}")
-        return self._sample(raw["frames"], values, number)
+        return {**self._sample(raw["frames"], values, number), "wall_s": time.perf_counter() - t0}
 
     def _times(self, scenario) -> np.ndarray:
         """The target's times within the scenario's duration, after t = 0 (recorded by the build)."""
