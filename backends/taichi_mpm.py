@@ -506,6 +506,12 @@ class TaichiMpm(Backend):
                 torque = 0.0
                 for j in range(n_b - 1):
                     torque += damp_op[k, j] * seg_rate[j]
+                if ti.static(fluid):
+                    # added mass as the fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md):
+                    # its Munk couple -m_a v_n v_t on the segment, as a resisting generalised force here
+                    mid = 0.5 * (bin_u[k] + bin_u[k + 1])
+                    d = bin_c[k + 1] - bin_c[k]
+                    torque += p_ma * per_bin / ds * d.norm() * mid.dot(seg_g[k]) * mid.dot(d)
                 seg_torque[k] = torque
             for k in range(n_b):
                 bin_moment[k] = moment
@@ -517,6 +523,13 @@ class TaichiMpm(Backend):
                 if ti.static(fluid):
                     vn = bin_u[k].dot(bin_n[k])
                     force += -drag_k * ti.abs(vn) * vn * bin_n[k]
+                    # the rest of -d/dt(m_a v_n n) beyond the grid's -m_a (a.n) n: with n' = dt/dphi =
+                    # -bin_n and dn'/dt = -phi_dot t, m_a phi_dot (v_t n' + v_n' t) per particle
+                    rate = seg_rate[ti.max(k - 1, 0)]
+                    if 0 < k < n_b - 1:
+                        rate = 0.5 * (seg_rate[k - 1] + seg_rate[k])
+                    tk = ti.Vector([bin_n[k][1], -bin_n[k][0]])
+                    force += p_ma * rate * (-bin_u[k].dot(tk) * bin_n[k] - vn * tk)
                 bin_f[k] = force
 
         @ti.kernel
