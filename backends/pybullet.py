@@ -32,6 +32,7 @@ import numpy as np
 from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Integer, Quantity
+from trhbench.mesh import strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
 
 MAX_JOINT_VELOCITY = 1e4  # (rad/s) Bullet clamps joint rates at 100 rad/s by default
 FINGER_GROUP, BOX_GROUP = 1, 2  # collision filter bits
@@ -373,39 +374,6 @@ class PybulletChain(Backend):
 
 
 # ----------------------------------------------------------------------------- FEM soft body
-
-def strip_tet_mesh(length: float, width: float, thickness: float, nx: int, ny: int, nz: int):
-    """Structured tetrahedral mesh of the strip [0, L] x [-b/2, b/2] x [-h/2, h/2].
-
-    Each of the nx * ny * nz hexahedra is cut into 6 tetrahedra around its main diagonal, which is
-    conforming across neighbours. Returns points (n, 3) [m] and positively oriented tets (6 nx ny nz, 4).
-    """
-    axes = (np.linspace(0, length, nx + 1), np.linspace(-width / 2, width / 2, ny + 1),
-            np.linspace(-thickness / 2, thickness / 2, nz + 1))
-    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    ids = np.arange(points.shape[0]).reshape(nx + 1, ny + 1, nz + 1)
-    corner = np.stack([ids[a:a + nx, b:b + ny, c:c + nz].ravel()
-                       for a in (0, 1) for b in (0, 1) for c in (0, 1)], axis=1)  # corner[4a + 2b + c]
-    paths = ((4, 6), (4, 5), (2, 6), (2, 3), (1, 5), (1, 3))  # monotone paths from corner 0 to corner 7
-    tets = np.concatenate([corner[:, [0, i, j, 7]] for i, j in paths])
-    p = points[tets]
-    flip = np.einsum("ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), p[:, 3] - p[:, 0]) < 0
-    tets[flip] = tets[flip][:, [0, 2, 1, 3]]
-    return points, tets
-
-
-def write_vtk(path: str, points: np.ndarray, tets: np.ndarray) -> None:
-    """Legacy ASCII VTK unstructured grid of tetrahedra (cell type 10), as loadSoftBody reads it."""
-    lines = ["# vtk DataFile Version 2.0", "trhbench finger", "ASCII", "DATASET UNSTRUCTURED_GRID",
-             f"POINTS {len(points)} double"]
-    lines += [f"{x:.12g} {y:.12g} {z:.12g}" for x, y, z in points]
-    lines.append(f"CELLS {len(tets)} {5 * len(tets)}")
-    lines += ["4 " + " ".join(map(str, t)) for t in tets]
-    lines.append(f"CELL_TYPES {len(tets)}")
-    lines += ["10"] * len(tets)
-    with open(path, "w", encoding="ascii") as f:
-        f.write("\n".join(lines) + "\n")
-
 
 def pitch(p, orientation) -> float:
     """Rotation about +y [rad] in (-pi, pi] of a quaternion: the angle from +x toward -z of its x axis."""

@@ -26,6 +26,7 @@ BUILTIN = {
     "exudyn_beam": "trhbench.backends.exudyn:ExudynBeam",
     "pybullet_fem": "trhbench.backends.pybullet:PybulletFem",
     "pybullet_chain": "trhbench.backends.pybullet:PybulletChain",
+    "drake_fem": "trhbench.backends.drake:DrakeFem",
     "taichi_mpm": "trhbench.backends.taichi_mpm:TaichiMpm",
     "pymunk": "trhbench.backends.pymunk:PymunkChain",
     "pyelastica": "trhbench.backends.pyelastica:PyElasticaRod",
@@ -33,7 +34,7 @@ BUILTIN = {
 }
 # Import names whose distribution is named otherwise, for when the package is not installed (so
 # metadata cannot tell); installed packages are looked up in their metadata.
-DISTRIBUTION_OF_IMPORT = {"elastica": "pyelastica"}
+DISTRIBUTION_OF_IMPORT = {"elastica": "pyelastica", "pydrake": "drake"}
 
 
 def _plugins() -> dict[str, str]:

@@ -145,6 +145,16 @@ TOLERANCES = {
                     for load in ("moment", "weight")],
         "unshipped": dict(quick=True, unsupported="drag and added mass"),
     },
+    "drake_fem": {
+        "arc": [],  # linear tets lock in bending (0.28-0.58 of M L / EI): test_drake checks the arc's refinement
+        # the box's top 1 um under the finger, no collision margin; measured -2.2 % under the tip couple,
+        # +7.0 % under the weight (FEM shear and locking), |F_t| / |F_z| 1.5e-5 and 2.5e-3, tip within 13 um
+        "propped": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.1, tangential=5e-3,
+                         tip_held=5e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
+                                                      box=BOX_13))
+                    for load in ("moment", "weight")],
+        "unshipped": dict(quick=True, unsupported="drag and added mass"),
+    },
     "taichi_mpm": {
         # the grid clamp smears the root over half a cell dx = h / 4: shape within dx / 2 = L / 40
         "arc": [dict(settings={"cells_per_thickness": 4}, tip=0.025, shape=0.025,
