@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.timeout(900)  # the fixture runs every backend on every shipped scenario (about 2 min quiet)
+
 from trhbench import spec
 from trhbench.backends import registry
 from trhbench.metrics import METRIC_NAMES
