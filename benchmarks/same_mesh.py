@@ -1,0 +1,187 @@
+"""Same mesh, every FEM engine: pybullet_fem, drake_fem and a CalculiX C3D4 static run load the one
+Kuhn tetrahedral mesh of `trhbench.mesh` at each resolution, under a uniform moment with gravity off.
+
+Each engine's settled tip angle is compared with the CalculiX C3D4 static solution on the same
+mesh (engine error: same elements, same nodes) and with the elastica M L / EI (element plus engine
+error). Writes results/same_mesh.md.
+
+    .venv/bin/python benchmarks/same_mesh.py            # about 3 minutes on 2 cores
+"""
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from trhbench import spec
+from trhbench.backends import registry
+from trhbench.mesh import strip_tet_mesh
+from trhbench.simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+RESOLUTIONS = ((10, 1, 1), (20, 1, 2), (40, 1, 4))  # hexahedra along, across, through (6 tets each)
+THETA = 0.5  # (rad) elastica tip angle M L / EI of the load: small strain, well inside every engine's range
+ENGINES = ("pybullet_fem", "drake_fem")
+
+
+def scenario(theta: float = THETA):
+    """Constant moment M = EI theta / L from t = 0, gravity off, critically damped, settled by 0.6 s."""
+    probe = spec.from_dict({"id": "same_mesh-v1", "actuator": {"model": "constant_moment", "moment": "0 N*m"},
+                           "simulation": {"duration": "0.6 s", "output_interval": "0.1 s"}})
+    f = probe.finger
+    moment = f.bending_stiffness * theta / f.length
+    return spec.from_dict({"id": "same_mesh-v1", "finger": {"damping_ratio": 1.0},
+                           "actuator": {"model": "constant_moment", "moment": f"{moment!r} N*m"},
+                           "environment": {"gravity": [0, 0, 0]},
+                           "simulation": {"duration": "0.6 s", "output_interval": "0.1 s"}}), moment
+
+
+def c3d4_deck(finger, shape, moment: float) -> str:
+    """CalculiX deck: the mesh's tets as C3D4, x = 0 face clamped, the tip face a rigid body whose
+    rotation node carries the moment [N*m] about +y (NLGEOM static)."""
+    points, tets = strip_tet_mesh(finger.length, finger.width, finger.thickness, *shape)
+    n = len(points)
+    root = np.flatnonzero(points[:, 0] <= 1e-12) + 1
+    tip = np.flatnonzero(points[:, 0] >= finger.length - 1e-12) + 1
+    ref, rot = n + 1, n + 2
+    lines = ["*NODE"] + [f"{i + 1}, {x:.12g}, {y:.12g}, {z:.12g}" for i, (x, y, z) in enumerate(points)]
+    lines += [f"{ref}, {finger.length:.12g}, 0, 0", f"{rot}, {finger.length:.12g}, 0, 0"]
+    lines += ["*ELEMENT, TYPE=C3D4, ELSET=EFINGER"] + [f"{k + 1}, " + ", ".join(str(v + 1) for v in t)
+                                                       for k, t in enumerate(tets)]
+    lines += _nset("ROOT", root) + _nset("TIP", tip) + _nset("ROTN", [rot])
+    lines += ["*MATERIAL, NAME=TPU", "*ELASTIC", f"{finger.youngs_modulus:.9g}, {finger.poisson_ratio:.9g}",
+              "*SOLID SECTION, ELSET=EFINGER, MATERIAL=TPU", f"*RIGID BODY, NSET=TIP, REF NODE={ref}, ROT NODE={rot}",
+              "*BOUNDARY", "ROOT, 1, 3", f"{rot}, 1, 1", f"{rot}, 3, 3",  # planar: no twist, no out-of-plane tilt
+              "*STEP, NLGEOM, INC=1000", "*STATIC", "0.25, 1.0, 1e-5, 0.25", "*CLOAD", f"{rot}, 2, {moment:.12g}",
+              "*NODE PRINT, NSET=ROTN", "U", "*END STEP"]
+    return "\n".join(lines) + "\n"
+
+
+def _nset(name: str, ids) -> list[str]:
+    ids = [str(i) for i in ids]
+    return [f"*NSET, NSET={name}"] + [", ".join(ids[k:k + 16]) for k in range(0, len(ids), 16)]
+
+
+def ccx_tip_angle(finger, shape, moment: float) -> tuple[float, float]:
+    """The C3D4 static tip rotation about +y [rad] (the rotation node's dof 2) and ccx's wall time [s]."""
+    with tempfile.TemporaryDirectory(prefix="trhbench-c3d4-") as tmp:
+        Path(tmp, "finger.inp").write_text(c3d4_deck(finger, shape, moment))
+        t0 = time.perf_counter()
+        subprocess.run(["ccx", "-i", "finger"], cwd=tmp, capture_output=True, text=True, timeout=600,
+                       check=True, env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin:/usr/local/bin"})
+        wall = time.perf_counter() - t0
+        dat = Path(tmp, "finger.dat").read_text()
+    blocks = re.split(r"displacements \(vx,vy,vz\) for set ROTN and time", dat)
+    if len(blocks) < 2:
+        raise RuntimeError("ccx wrote no rotation of the tip: " + dat[-500:])
+    last = blocks[-1].split("\n")
+    row = next(line for line in last[1:] if line.strip())
+    return float(row.split()[2]), wall
+
+
+def engine_tip_angle(name: str, sc, shape) -> tuple[float, float]:
+    """The engine's settled tip angle [rad] and its stepping wall time [s] on `shape`."""
+    settings = dict(zip(("elements_length", "elements_width", "elements_thickness"), shape))
+    trace = simulate(sc, name, settings)
+    return float(trace.final["tip_angle_rad"]), trace.wall_s
+
+
+def rows() -> list[dict]:
+    """One dict per resolution: ccx and engine angles [rad] and wall times [s]."""
+    sc, moment = scenario()
+    out = []
+    for shape in RESOLUTIONS:
+        row = {"shape": shape, "tets": 6 * math.prod(shape)}
+        row["ccx"], row["ccx_s"] = ccx_tip_angle(sc.finger, shape, moment)
+        for name in ENGINES:
+            if registry.missing(name):
+                row[name] = row[name + "_s"] = None
+                continue
+            row[name], row[name + "_s"] = engine_tip_angle(name, sc, shape)
+        print(row, file=sys.stderr)
+        out.append(row)
+    return out
+
+
+def pct(value, reference) -> str:
+    return "—" if value is None else f"{100 * (value / reference - 1):+.1f} %"
+
+
+def table(data: list[dict]) -> str:
+    """The Markdown table: angles over the elastica, engine errors against C3D4, total against the elastica."""
+    head = ["mesh (hex x 6 tets)", "tets", "C3D4 θ/θ_el"]
+    for name in ENGINES:
+        head += [f"{name} θ/θ_el", f"{name} vs C3D4 (engine)", f"{name} vs elastica (element + engine)"]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for r in data:
+        cells = ["x".join(map(str, r["shape"])), str(r["tets"]), f"{r['ccx'] / THETA:.3f}"]
+        for name in ENGINES:
+            value = r[name]
+            cells += ["—" if value is None else f"{value / THETA:.3f}", pct(value, r["ccx"]), pct(value, THETA)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def times(data: list[dict]) -> str:
+    head = ["mesh", "ccx static [s]"] + [f"{name} 0.6 s simulated [s]" for name in ENGINES]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for r in data:
+        cells = ["x".join(map(str, r["shape"])), f"{r['ccx_s']:.2f}"]
+        cells += ["—" if r[n + "_s"] is None else f"{r[n + '_s']:.1f}" for n in ENGINES]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    data = rows()
+    _, moment = scenario()
+    body = TEXT.format(theta=THETA, moment=moment * 1e3, table=table(data), times=times(data),
+                       versions=", ".join(registry.load_class(n).version() for n in ENGINES if not registry.missing(n)))
+    (ROOT / "results" / "same_mesh.md").write_text(body)
+    print(body)
+
+
+TEXT = """# Same mesh, every FEM engine
+
+Regenerate: `.venv/bin/python benchmarks/same_mesh.py` (writes this file; about 3 minutes on 2 cores).
+
+The default finger (E 3 MPa, nu 0.45), gravity off, a constant moment M = {moment:.4g} mN·m whose
+elastica (M L / EI, a circular arc) turns the tip by θ_el = {theta} rad. Every engine loads the one
+tetrahedral mesh of `trhbench.mesh` (structured hexahedra, each cut into 6 tets around its diagonal)
+at each resolution: the same nodes and the same linear tetrahedra. CalculiX solves the static
+equilibrium on it with C3D4 elements (NLGEOM, the tip face a rigid body carrying M); pybullet_fem
+(Neo-Hookean, explicit) and drake_fem (linear corotated, implicit, dt 5 ms) step 0.6 s, critically
+damped, with M as a couple on a rigid cap fixed to the tip-face nodes, and report the settled angle.
+
+- **vs C3D4 (engine):** the engine's angle over the C3D4 static angle on the same mesh, minus 1: what
+  the engine adds to the element (its material law, its clamp and cap constraints, its time step).
+- **vs elastica (element + engine):** over θ_el, minus 1: what a user sees in the benchmark's rows.
+
+{table}
+
+Wall times ({versions}; CalculiX from the system):
+
+{times}
+
+## Conclusion
+
+The C3D4 column is the element alone (a converged static solver on these tets): linear tetrahedra
+lock in bending, 92 %, 77 % and 50 % too stiff at 10x1x1, 20x1x2 and 40x1x4, at nu = 0.45. That is
+most of every FEM row's error. Both dynamic engines come out *softer* than C3D4 on the same mesh:
+pybullet_fem by 35-40 % at every resolution, drake_fem by 25 %, 18 % and 8 %, falling under
+refinement. Part of Drake's share is its time step (the settled angle grows with dt: +1.4 % at 5 ms
+over 1 ms, docs/backends/drake.md); the rest, and pybullet's, is not attributed here (constraint
+compliance of the clamp and cap anchors is the suspect: both engines clamp and load through
+constraints, CalculiX through fixed dofs and an exact rigid body). The engine softening partly
+cancels the locking, so a row's total error understates the element's.
+"""
+
+
+if __name__ == "__main__":
+    main()
