@@ -113,7 +113,7 @@ def _line(r: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=float, default=300.0, help="seconds a backend's fit may take (estimated)")
+    ap.add_argument("--budget", type=float, default=120.0, help="seconds a backend's fit may take (estimated)")
     ap.add_argument("--backend", action="append", help="backends (default: all registered)")
     args = ap.parse_args(argv)
     scenario = spec.load(SCENARIO)
