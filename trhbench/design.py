@@ -23,8 +23,9 @@ QUANTITIES = {"tip_angle_deg": "tip angle [deg]", "contact_force_n": "contact fo
 # static reference's own error estimate (its load-path difference).
 PRESSURE_XTOL = 1e-4
 MAX_BRACKET_DOUBLINGS = 12  # bracket growth by doubling: 2^12 x the scenario's peak at most
-SECANT_ITERATIONS = 6  # a secant on a smooth monotone response converges in 3-5; more means it does not
+SECANT_ITERATIONS = 8  # a secant on a smooth monotone response converges in 3-5; more means it does not
 SLOPE_STEP = 0.01  # relative pressure step of the reference's slope (the secant's first step)
+MAX_STEP = 0.5  # a secant step changes the pressure by at most this fraction: a flat response must not fling it
 
 
 class DesignError(ValueError):
@@ -180,13 +181,18 @@ def engine_row(root: ReferenceRoot, p_ref: float, backend: str, quick: bool, sec
     return {**row, **_secant(root, p_ref, value, backend, quick, tol)}
 
 
+def _limited(p0: float, p1: float) -> float:
+    """p1 [Pa] kept within MAX_STEP of p0 (a trust region on the secant step)."""
+    return min(max(p1, p0 * (1 - MAX_STEP)), p0 * (1 + MAX_STEP))
+
+
 def _secant(root: ReferenceRoot, p0: float, q0: float, backend: str, quick: bool, tol: float) -> dict:
     """Secant iteration on the engine's quantity - target, first step along the reference's slope."""
     f0 = q0 - root.target
     slope = root.slope(p0)
     if slope <= 0:
         return {"why": "the reference does not increase with pressure here: no secant"}
-    p1, used, why = p0 - f0 / slope, 1, ""
+    p1, used, why = _limited(p0, p0 - f0 / slope), 1, ""
     for _ in range(SECANT_ITERATIONS):
         if abs(f0) <= tol:
             return {"pressure_pa": p0, "simulations": used, "converged": True}
@@ -200,7 +206,7 @@ def _secant(root: ReferenceRoot, p0: float, q0: float, backend: str, quick: bool
         f1 = (q1 or 0.0) - root.target
         if f1 == f0:
             break
-        p0, f0, p1 = p1, f1, p1 - f1 * (p1 - p0) / (f1 - f0)
+        p0, f0, p1 = p1, f1, _limited(p1, p1 - f1 * (p1 - p0) / (f1 - f0))
     done = abs(f0) <= tol
     return {"pressure_pa": p0 if done else None, "simulations": used, "converged": done,
             "why": "" if done else why or f"secant did not reach {tol:g} in {SECANT_ITERATIONS} steps (last {f0:+.3g})"}
