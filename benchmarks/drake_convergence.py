@@ -11,7 +11,7 @@ import time
 from trhbench import model, spec
 from trhbench.backends import registry
 from trhbench.backends.base import Unsupported
-from trhbench.simulate import simulate
+from trhbench.simulate import Session, simulate
 
 SHAPES = ((10, 1, 1), (20, 1, 2), (40, 1, 2), (40, 1, 4), (40, 2, 4), (80, 1, 4), (40, 1, 6))
 STEPS = (1e-3, 2e-3, 5e-3, 1e-2, 2e-2)
@@ -61,16 +61,14 @@ def bare_step(settings: dict, duration: float = 0.6) -> tuple[float, float]:
     """(adapter advance wall [s], bare AdvanceTo-loop wall [s]) on the same model and steps."""
     cls, sc = registry.load_class("drake_fem"), arc_scenario()
     parsed = registry.check_settings("drake_fem", settings, [])
-    adapted = cls(sc, parsed)
-    adapted.build()
-    t0 = time.perf_counter()
-    adapted.advance(duration)
-    adapter = time.perf_counter() - t0
+    with Session(sc, "drake_fem", settings) as run:  # the adapter: one advance() to the end, timed by the Session
+        run.step_to(duration, observe=False)
+        adapter, steps = run.trace.wall_s, run.backend.steps
     bare = cls(sc, parsed)
     bare.build()
     bare._apply_couple(0.0)  # fixed once: the constant moment needs no update
     t0 = time.perf_counter()
-    for k in range(1, adapted.steps + 1):
+    for k in range(1, steps + 1):
         bare.simulator.AdvanceTo(k * bare.dt)
     return adapter, time.perf_counter() - t0
 

@@ -96,7 +96,7 @@ TOLERANCES = {
         # measured 1.7e-4 under 3 M / (2 L): the elastica's own departure from small deflection
         "propped": [dict(settings={}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=1.0, interval=0.5),
                          force=1e-3, tangential=1e-9)],
-        "unshipped": dict(settings={}, unsupported="friction"),  # the reference's contact is frictionless
+        "unshipped": dict(settings={}),  # the reference now resolves Coulomb friction
     },
     "lagrangian": {  # dynamic: settled after 2 s
         "arc": [dict(settings={}, scenario=dict(moment="5 mN*m", duration=2.0, interval=0.1), tip=1e-6, shape=1e-6)],
