@@ -185,15 +185,6 @@ class Backend:
         """Release engine resources."""
 
 
-def missing_requirements(cls) -> list[str]:
-    """What a backend class needs that this machine lacks (import names, or the class's `missing()`)."""
-    import importlib.util
-
-    own = getattr(cls, "missing", None)
-    found = [pkg for pkg in cls.requires if importlib.util.find_spec(pkg) is None]
-    return found + (list(own()) if callable(own) else [])
-
-
 CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
     "models_drag": "fluid drag",
     "models_added_mass": "added mass",
