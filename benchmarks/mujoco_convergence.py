@@ -20,6 +20,8 @@ from trhbench import model, spec
 from trhbench.backends import registry
 from trhbench.simulate import Session, output_times
 
+from common import write_doc  # benchmarks/ is the script's own folder on sys.path
+
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "mujoco.md"
 ELEMENTS = (5, 10, 20, 40, 80)
 TIMESTEPS = {"mujoco_rod": (1e-3, 2e-3, 4e-3), "mujoco_chain": (5e-4, 1e-3, 2e-3)}
@@ -246,7 +248,7 @@ def main():
             for scn in ("fold_inflation", "underwater_drag")]
     scen = scenario_rows("mujoco_rod") + scenario_rows("mujoco_chain")
     phys = physics_rows()
-    DOC.write_text(render(mujoco.__version__, ref, tables, orders_text, bare, scen, phys), encoding="utf-8")
+    write_doc(DOC, render(mujoco.__version__, ref, tables, orders_text, bare, scen, phys))
     print(f"wrote {DOC}")
 
 

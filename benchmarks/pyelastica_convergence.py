@@ -23,7 +23,7 @@ from trhbench import model, spec
 from trhbench.backends import registry
 
 import common
-from common import errors, fmt, order
+from common import errors, fmt, order, write_doc
 
 NAME = "pyelastica"
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "pyelastica.md"
@@ -258,7 +258,7 @@ def main():
         t0 = time.perf_counter()
         section(lines)
         print(f"{section.__name__}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    DOC.write_text("\n".join(lines) + "\n" + DESIGN, encoding="utf-8")
+    write_doc(DOC, "\n".join(lines) + "\n" + DESIGN)
     print(f"wrote {DOC}", file=sys.stderr)
 
 
