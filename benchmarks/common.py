@@ -5,6 +5,7 @@ Clock: the Trace's perf_counter times (setup = build, wall = inside advance only
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -59,4 +60,19 @@ def write_doc(path, text: str) -> None:
     old = path.read_text(encoding="utf-8") if path.exists() else ""
     kept = old[old.index(KEEP_MARK):] if KEEP_MARK in old else ""
     path.write_text(text.rstrip() + "\n\n" + kept if kept else text, encoding="utf-8")
+
+
+def adapter_vs_bare(run, step_s: float, n_steps: int, bare_step, repeats: int = 3) -> tuple[float, float]:
+    """Steps per second of the adapter (`run.step_to` over n_steps engine steps of step_s [s]) and of
+    `bare_step()` called n_steps times, each the best of `repeats`."""
+    adapter, bare = [], []
+    for _ in range(repeats):
+        wall = run.trace.wall_s
+        run.step_to(run.backend.t + n_steps * step_s, observe=False)
+        adapter.append((run.trace.wall_s - wall) / n_steps)
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            bare_step()
+        bare.append((time.perf_counter() - t0) / n_steps)
+    return 1 / min(adapter), 1 / min(bare)
 

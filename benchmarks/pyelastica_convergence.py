@@ -217,17 +217,12 @@ def adapter_vs_bare(lines):
         with session(sc, {"n_elements": n}) as run:
             b = run.backend
             run.step_to(0.05, observe=False)
-            bare, stepper, n_steps = bare_simulator(b), ea.PositionVerlet(), 1000
-            adapter_t, bare_t, t = [], [], 0.0
-            for _ in range(3):
-                wall = run.trace.wall_s
-                run.step_to(b.t + n_steps * b.dt, observe=False)
-                adapter_t.append((run.trace.wall_s - wall) / n_steps)
-                t0 = time.perf_counter()
-                for _ in range(n_steps):
-                    t = stepper.step(bare, t, b.dt)
-                bare_t.append((time.perf_counter() - t0) / n_steps)
-        rows.append((n, 1 / min(adapter_t), 1 / min(bare_t)))
+            bare, stepper, clock = bare_simulator(b), ea.PositionVerlet(), [0.0]
+
+            def bare_step():
+                clock[0] = stepper.step(bare, clock[0], b.dt)
+
+            rows.append((n, *common.adapter_vs_bare(run, b.dt, 1000, bare_step)))
     lines += ["## Adapter against the bare PyElastica step", "",
               "Same rod (section, clamp, dt), best of 3 × 1000 steps. Bare: PositionVerlet on the rod and its "
               "clamp only; adapter: plus the actuator couple, weight, Kelvin–Voigt damper (and, where present, "

@@ -227,18 +227,8 @@ def adapter_vs_bare(lines):
         with session(sc, {"n_links": n}) as run:
             b = run.backend
             run.step_to(0.4, observe=False)  # a bent, moving state
-            space, n_steps = bare_space(sc, n), 400
-            dt_bare = 1e-5 / b.u.T
-            adapter, bare = [], []
-            for _ in range(3):
-                wall = run.trace.wall_s
-                run.step_to(b.t + n_steps * b.dt_s, observe=False)
-                adapter.append((run.trace.wall_s - wall) / n_steps)
-                t0 = time.perf_counter()
-                for _ in range(n_steps):
-                    space.step(dt_bare)
-                bare.append((time.perf_counter() - t0) / n_steps)
-        rows.append((n, 1 / min(adapter), 1 / min(bare)))
+            space, dt_bare = bare_space(sc, n), 1e-5 / b.u.T
+            rows.append((n, *common.adapter_vs_bare(run, b.dt_s, 400, lambda: space.step(dt_bare))))
     lines += ["## Adapter against the bare pymunk step", "",
               "Same space (links, pivots, springs), best of 3 × 400 steps; the adapter runs fold_inflation from "
               "t = 0.4 s. The bare loop is `space.step` alone (on a copy, at dt = 10 µs since the undamped springs "
