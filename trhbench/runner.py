@@ -221,11 +221,11 @@ def resolved_settings(case: Case, scenario: spec.Scenario | None = None) -> dict
     Falls back to the case's own overrides when they cannot be resolved (backend module missing,
     invalid values), which is also what such a case's record holds.
     """
-    from trhbench.worker import merged_settings
+    from trhbench.simulate import engine_settings
 
     try:
         scenario = scenario or spec.load(case.scenario)
-        return json.loads(json.dumps(merged_settings(scenario, case.backend, case.quick, case.settings)))
+        return json.loads(json.dumps(engine_settings(scenario, case.backend, case.settings, case.quick)))
     except Exception:
         return dict(case.settings)
 

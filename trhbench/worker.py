@@ -12,12 +12,7 @@ import traceback
 from trhbench import spec
 from trhbench.backends import registry
 from trhbench.backends.base import Unsupported
-from trhbench.simulate import Session, engine_settings, output_times
-
-
-def merged_settings(scenario, name: str, quick: bool, overrides: dict) -> dict:
-    """Engine settings: defaults < scenario's [backends.NAME] < quick settings < command line."""
-    return engine_settings(scenario, name, overrides, quick)
+from trhbench.simulate import Session, output_times
 
 
 def _version(name: str) -> str | None:
@@ -34,7 +29,6 @@ def run(case: dict) -> dict:
     out = {"status": "ok", "message": "", "notes": [], "frames": [], "settings": {}}
     session = None
     try:
-        out["settings"] = engine_settings(scenario, name, case.get("settings", {}), case.get("quick", False))
         session = Session(scenario, name, case.get("settings", {}), quick=case.get("quick", False))
         session.build()
         for t in output_times(scenario):

@@ -179,12 +179,12 @@ def check(plan: sweep.Plan) -> tuple[list[spec.Scenario], list]:
 
 def _setting_problem(case, scenario) -> str | None:
     """Why a case's settings are invalid, or None (also None when the backend is not installed)."""
-    from trhbench.worker import merged_settings
+    from trhbench.simulate import engine_settings
 
     try:
         if registry.missing(case.backend):
             return None
-        merged_settings(scenario, case.backend, case.quick, case.settings)
+        engine_settings(scenario, case.backend, case.settings, case.quick)
     except ValueError as exc:
         return str(exc)
     except Exception:  # a backend module that does not import: its cases become failed rows
