@@ -6,9 +6,10 @@ A scenario has two references, each offering the final state and the state at an
 - `dynamic`: the converged planar Kirchhoff rod in time (`trhbench.dynamic`), with inertia,
   damping, drag and added mass; scores the motion.
 
-Both are plain dicts once computed (`compute(scenario)`), so that they are computed once per
-scenario in an isolated process with a timeout (`trhbench.runner.reference_for`), cached on disk by
-spec hash, stored in results.json and read back without recomputation.
+Both are plain dicts once computed (`static(scenario)`, `dynamic(scenario)`), so that each is
+computed once per scenario in an isolated process with a timeout (`trhbench.runner.reference_for`
+joins them), cached on disk by spec hash, stored in results.json and read back without
+recomputation.
 """
 from __future__ import annotations
 
@@ -94,14 +95,6 @@ def dynamic(scenario: Scenario) -> dict:
         return {"problem": str(exc)}
     return {"t_s": times.tolist(), "tip_angle_deg": np.degrees(sol.tip_angle_rad).tolist(),
             "error_deg": float(sol.error_deg), "info": _plain(sol.info)}
-
-
-def compute(scenario: Scenario) -> dict:
-    """Both references of a scenario: the static fields at the top level, the dynamic under "dynamic"."""
-    out = static(scenario)
-    out["dynamic"] = dynamic(scenario)
-    out["version"] = VERSION
-    return out
 
 
 def _plain(info: dict) -> dict:
