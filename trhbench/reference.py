@@ -158,8 +158,3 @@ class Reference:
         if self._dyn is None:
             raise LookupError(f"no dynamic reference: {self.dynamic_problem}")
         return np.interp(np.asarray(t_s, float), self._dyn["t_s"], self._dyn["tip_angle_deg"])
-
-    @property
-    def dynamic_error_deg(self) -> float | None:
-        """The dynamic reference's own error estimate [deg]."""
-        return None if self._dyn is None else self._dyn.get("error_deg")

@@ -64,12 +64,6 @@ class Trace:
                 "frames": self.frames, **self.timing(), "notes": list(self.notes),
                 "extra_metrics": self.extra_metrics}
 
-    @classmethod
-    def from_dict(cls, data: dict) -> "Trace":
-        keys = ("backend", "settings", "backend_version", "frames", "setup_s", "wall_s", "engine_s", "steps",
-                "notes", "extra_metrics")
-        return cls(**{k: data[k] for k in keys if k in data})
-
 
 def output_times(scenario: spec.Scenario, until: float | None = None) -> np.ndarray:
     """The scenario's output times after t = 0 [s]: multiples of output_interval up to `until`
