@@ -123,11 +123,6 @@ class Backend:
     reports_contact_force: bool | None = None  # net force on the obstacles (else None: no force metrics)
     why_not: dict = {}
 
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        if "build" in cls.__dict__:  # every build() refuses missing capabilities first, however it is called
-            cls.build = _checked_build(cls.__dict__["build"])
-
     def __init__(self, scenario: Scenario, settings: dict):
         self.scenario = scenario
         self.settings = settings
@@ -224,16 +219,6 @@ def check_supported(cls, scenario: Scenario) -> None:
     reason = unsupported_reason(cls, scenario)
     if reason:
         raise Unsupported(reason)
-
-
-def _checked_build(build):
-    """`build` preceded by the capability check of the instance's class."""
-    @functools.wraps(build)
-    def checked(self, *args, **kwargs):
-        check_supported(type(self), self.scenario)
-        return build(self, *args, **kwargs)
-
-    return checked
 
 
 def capability_table(classes: dict) -> str:

@@ -12,7 +12,7 @@ from trhbench import model, physics
 from trhbench.backends import registry
 from trhbench.backends.base import (CAPABILITIES, Backend, Observation, Unsupported, capability_table,
                                     unsupported_reason)
-from trhbench.simulate import simulate
+from trhbench.simulate import Session, simulate
 
 ACT = """
 [actuator]
@@ -132,7 +132,7 @@ def test_a_missing_capability_refuses_before_build_with_a_uniform_reason():
     assert reason == ("the scenario needs gravity out of the x–z plane, which this backend does not model "
                       "(hinges about y)")
     with pytest.raises(Unsupported, match="gravity out of the x–z plane"):
-        _Planar(sideways, {}).build()
+        Session(sideways, "planar", backend_class=_Planar).build()  # the core checks before build()
     assert not _Planar.built and unsupported_reason(_Planar, make(ACT)) is None
 
 
