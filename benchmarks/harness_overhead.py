@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from trhbench import runner, spec
-from trhbench.commands.run import execute
+from trhbench.execution import execute
 from trhbench.runner import Case, Live
 
 TINY = """id = "tiny-v1"

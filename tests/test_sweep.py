@@ -5,7 +5,7 @@ import json
 import pytest
 
 from trhbench import cli, sweep
-from trhbench.commands.run import UsageError
+from trhbench.commands.common import UsageError
 from trhbench.commands.sweep import parse_grid
 
 SHORT = 'id = "short-v1"\n[actuator]\npressure = "30 kPa"\n[simulation]\nduration = "0.1 s"\noutput_interval = "0.05 s"\n'
