@@ -19,6 +19,7 @@ class QuasiStaticElastica(Backend):
     quasi_static = True
     models_buoyancy = models_obstacles = reports_contact_force = True
     models_friction = True  # Coulomb contact on box faces (trhbench.contact), through model.QuasiStatic
+    models_square_tip = models_contact_thickness = True  # the reference models both (trhbench.contact)
     models_out_of_plane_gravity = False
     why_not = {"models_out_of_plane_gravity": "the reference is planar"}
 

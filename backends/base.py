@@ -120,6 +120,10 @@ class Backend:
     models_obstacles: bool | None = None  # contact with box obstacles
     models_friction: bool | None = None  # Coulomb friction on the obstacles
     models_out_of_plane_gravity: bool | None = None  # gravity with a y component (3-D bending)
+    # Contact geometry from [finger]: declared False here, so a backend that has not been taught the
+    # field refuses it rather than silently modelling the default (a rounded end, the own thickness).
+    models_square_tip: bool = False
+    models_contact_thickness: bool = False
     reports_contact_force: bool | None = None  # net force on the obstacles (else None: no force metrics)
     why_not: dict = {}
 
@@ -187,6 +191,8 @@ CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
     "models_obstacles": "obstacles",
     "models_friction": "friction on the obstacles",
     "models_out_of_plane_gravity": "gravity out of the x–z plane",
+    "models_square_tip": "a square tip (finger.tip)",
+    "models_contact_thickness": "a contact thickness other than the finger's thickness",
 }
 
 
@@ -195,7 +201,9 @@ def needed_capabilities(cls, scenario: Scenario) -> list[str]:
     env, boxes = scenario.environment, physics.in_plane_boxes(scenario)
     needs = {"models_buoyancy": env.fluid_density > 0, "models_obstacles": bool(boxes),
              "models_friction": any(b.friction > 0 for b in boxes),
-             "models_out_of_plane_gravity": physics.has_out_of_plane_gravity(scenario)}
+             "models_out_of_plane_gravity": physics.has_out_of_plane_gravity(scenario),
+             "models_square_tip": bool(boxes) and scenario.finger.tip == "square",
+             "models_contact_thickness": bool(boxes) and not scenario.finger.own_contact_thickness}
     dense = scenario.fluid_loads_matter and cls.quasi_static is not True  # they vanish at equilibrium
     needs["models_drag"] = needs["models_added_mass"] = dense
     return [name for name in CAPABILITIES if needs[name]]
@@ -205,7 +213,7 @@ def unsupported_reason(cls, scenario: Scenario) -> str | None:
     """Why backend class `cls` cannot run `scenario` (a capability it declares False), else None."""
     if not any(getattr(cls, name, None) is False for name in CAPABILITIES):
         return None  # nothing declared missing: the scenario need not be read
-    lacking = [name for name in needed_capabilities(cls, scenario) if getattr(cls, name) is False]
+    lacking = [name for name in needed_capabilities(cls, scenario) if getattr(cls, name, None) is False]
     if not lacking:
         return None
     names = [CAPABILITIES[name] for name in lacking]

@@ -62,6 +62,8 @@ class _Mujoco(Backend):
     quasi_static = False
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
+    batch_safe = True  # no process-wide engine state: cases may share one worker process (runner.batches)
+    models_contact_thickness = True  # capsules and the tip sphere take finger.collision_radius
 
     @classmethod
     def version(cls) -> str:
@@ -164,16 +166,16 @@ class MujocoRod(_Mujoco):
     def max_elements(self) -> int:
         """Largest n with spacing L/n above the flex radius' diameter (MuJoCo's compile check)."""
         f = self.scenario.finger
-        return int(math.ceil(f.length / f.thickness)) - 1
+        return int(math.ceil(f.length / (2 * f.collision_radius))) - 1
 
     def xml(self) -> str:
         sc, s, f = self.scenario, self.settings, self.scenario.finger
         n = min(s["n_elements"], self.max_elements())
         if n < 2:
-            raise Unsupported(f"finger too thick for a flex rod: spacing must exceed the thickness "
-                              f"{f.thickness:g} m, leaving fewer than 2 edges on L = {f.length:g} m")
+            raise Unsupported(f"finger too thick for a flex rod: spacing must exceed the contact thickness "
+                              f"{2 * f.collision_radius:g} m, leaving fewer than 2 edges on L = {f.length:g} m")
         if n < s["n_elements"]:
-            self.notes.append(f"n_elements capped at {n}: MuJoCo needs spacing > thickness ({f.thickness:g} m)")
+            self.notes.append(f"n_elements capped at {n}: MuJoCo needs spacing > contact thickness ({2 * f.collision_radius:g} m)")
         self.n, self.l = n, f.length / n
         g = " ".join(f"{x:.9g}" for x in sc.environment.gravity)
         gain = s["damping_gain"]
@@ -184,7 +186,7 @@ class MujocoRod(_Mujoco):
   gravity="{g}"/>
 <worldbody>{_obstacles_xml(sc, s["dt"])}
 <flexcomp name="rod" type="grid" dim="1" count="{n + 2} 1 1" spacing="{self.l:.9g} {self.l:.9g} {self.l:.9g}"
-  pos="{(n - 1) * self.l / 2:.9g} 0 0" radius="{f.thickness / 2:.9g}" mass="{f.mass_per_length * self.l * (n + 2):.9g}">
+  pos="{(n - 1) * self.l / 2:.9g} 0 0" radius="{f.collision_radius:.9g}" mass="{f.mass_per_length * self.l * (n + 2):.9g}">
  <elasticity young="{f.youngs_modulus:.9g}" poisson="{f.poisson_ratio:.9g}" section="box"
   sectionsize="{f.width / 2:.9g} {f.thickness / 2:.9g}" damping="{tau:.9g}"/>
  <contact contype="1" conaffinity="0" condim="1" friction="0 0 0" selfcollide="none" {_contact_softness(s["dt"])}/>
@@ -199,7 +201,7 @@ class MujocoRod(_Mujoco):
         spec = mj.MjSpec.from_string(xml)
         tip = spec.body(f"rod_{self.n + 1}")
         tc = max(CONTACT_TIMECONST, 2 * self.settings["dt"])
-        tip.add_geom(type=mj.mjtGeom.mjGEOM_SPHERE, size=[f.thickness / 2, 0, 0], contype=1, conaffinity=0,
+        tip.add_geom(type=mj.mjtGeom.mjGEOM_SPHERE, size=[f.collision_radius, 0, 0], contype=1, conaffinity=0,
                      condim=1, friction=[0, 0, 0], density=0, solref=[tc, 1], solimp=[0.9, 0.95, 0.001, 0.5, 2])
         return spec.compile()
 
@@ -381,7 +383,7 @@ class MujocoChain(_Mujoco):
  <joint name="j{i}" type="hinge" axis="0 1 0" stiffness="{f.bending_stiffness / self.l:.9g}"
   damping="{f.bending_viscosity / self.l:.9g}"/>
  <inertial pos="{ln / 2:.9g} 0 0" mass="{mass:.9g}" diaginertia="{ixx:.9g} {iyy:.9g} {izz:.9g}"/>
- <geom type="capsule" fromto="0 0 0 {ln:.9g} 0 0" size="{f.thickness / 2:.9g}" contype="1" conaffinity="0"
+ <geom type="capsule" fromto="0 0 0 {ln:.9g} 0 0" size="{f.collision_radius:.9g}" contype="1" conaffinity="0"
   condim="1" friction="0 0 0" mass="0" {_contact_softness(self.settings["dt"])}/>
  <site name="c{i}" pos="{ln / 2:.9g} 0 0"/>
 """

@@ -122,6 +122,7 @@ class PybulletChain(Backend):
     quasi_static, models_out_of_plane_gravity = False, False
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
+    models_contact_thickness = True  # the link capsules take finger.collision_radius
     why_not = {"models_out_of_plane_gravity": "the chain is planar (x–z): it would need out-of-plane joints"}
     settings_schema = {
         "links": Integer(20, "number of elastic joints n (links of length L / n); 20 keeps the shipped "
@@ -190,7 +191,7 @@ class PybulletChain(Backend):
 
     def _make_chain(self, f) -> int:
         """The fixed-base multibody: clamped half link plus n links with revolute joints about +y."""
-        p, cid, r, n = self.p, self.cid, f.thickness / 2, self.lengths.size
+        p, cid, r, n = self.p, self.cid, f.collision_radius, self.lengths.size
         along_x = p.getQuaternionFromEuler([0, math.pi / 2, 0])
 
         def capsule(length):

@@ -49,6 +49,7 @@ class PyElasticaRod(Backend):
     quasi_static = False
     models_drag = models_added_mass = models_buoyancy = models_out_of_plane_gravity = True
     models_obstacles = models_friction = reports_contact_force = True
+    models_contact_thickness = True  # the contact capsule takes finger.collision_radius
     settings_schema = {
         "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4),
         "dt": Quantity(None, "time step of PositionVerlet; default cfl times the explicit limit", units.TIME, gt=0),
@@ -131,7 +132,7 @@ class PyElasticaRod(Backend):
         rod.volume[:] = area * dl
         rod.mass[:] = f.mass_per_length * dl
         rod.mass[[0, -1]] = f.mass_per_length * dl / 2
-        rod.radius[:] = f.thickness / 2
+        rod.radius[:] = f.collision_radius
 
     # ------------------------------------------------------------------ stepping
 
@@ -315,7 +316,7 @@ class FingerLoads:
         is shared by the element's two nodes linearly. Normal: k delta + c * approach speed, never
         pulling; friction: Coulomb, regularised by tanh(|v_t| / slip_velocity).
         """
-        radius = self.scenario.finger.thickness / 2
+        radius = self.scenario.finger.collision_radius
         out = np.zeros_like(pos)
         x, z = pos[0], pos[2]
         for box in self.boxes:

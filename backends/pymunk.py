@@ -252,6 +252,7 @@ class PymunkChain(Backend):
     quasi_static, models_out_of_plane_gravity = False, False
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
+    models_contact_thickness = True  # the link segments take finger.collision_radius
     why_not = {"models_out_of_plane_gravity": "pymunk is 2-D: gravity along y would bend the finger out of the x–z plane"}
     settings_schema = {
         "n_links": Integer(20, "joints (= moving links) along the finger", ge=2),
@@ -329,7 +330,7 @@ class PymunkChain(Backend):
         body = pm.Body(mass, pm.moment_for_box(mass, (length / u.L, f.thickness / u.L)))
         body.position = ((s0 + length / 2) / u.L, 0.0)
         half = length / 2 / u.L
-        shape = pm.Segment(body, (-half, 0.0), (half, 0.0), f.thickness / 2 / u.L)
+        shape = pm.Segment(body, (-half, 0.0), (half, 0.0), f.collision_radius / u.L)
         self._finger_shape(shape)
         self.space.add(body, shape)
         return body
@@ -337,7 +338,7 @@ class PymunkChain(Backend):
     def _clamp_shape(self, static) -> None:
         """The clamped half link [0, l/2] as a static capsule (it can touch an obstacle too)."""
         u, f = self.u, self.scenario.finger
-        shape = self._pm.Segment(static, (0.0, 0.0), (self.link / 2 / u.L, 0.0), f.thickness / 2 / u.L)
+        shape = self._pm.Segment(static, (0.0, 0.0), (self.link / 2 / u.L, 0.0), f.collision_radius / u.L)
         self._finger_shape(shape)
         self.space.add(shape)
 

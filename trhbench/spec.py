@@ -40,6 +40,11 @@ FINGER = {
     "density": Quantity(1150.0, "density (TPU 1.1–1.2 g/cm^3)", units.DENSITY, gt=0, within=(1, 1e5)),
     "damping_ratio": Quantity(0.2, "Kelvin–Voigt bending damping as the modal damping ratio of the "
                               "first cantilever mode in vacuum", units.NONE, ge=0, le=100),
+    "tip": Choice("rounded", "contact shape of the free end: rounded (a half-cylinder of radius "
+                  "contact_thickness / 2) or square (the flat end face and its two corners)", ("rounded", "square")),
+    "contact_thickness": Quantity(None, "thickness of the finger's contact envelope (its surface is "
+                                  "contact_thickness / 2 from the centreline); default the thickness",
+                                  units.LENGTH, gt=0, within=(1e-5, 1)),
 }
 # Flexor defaults: 10 segments of 6 mm over 6 mm tubes as long as the finger is wide keep a < r
 # (eq 4) over the whole range and give ~180 deg at 45 kPa on the default finger.
@@ -94,6 +99,9 @@ TOP = {
 SECTIONS = {"": TOP, "finger": FINGER, "actuator": ACTUATOR, "environment": ENVIRONMENT,
             "obstacles": OBSTACLE, "simulation": SIMULATION}
 
+# Contact-geometry fields whose default is the geometry every spec had before they existed.
+CONTACT_DEFAULTS = {"tip": "rounded", "contact_thickness": None}
+
 # Water at 20 °C and standard air; sea water at 35 PSU (seed refs; REFERENCE.md §2).
 MEDIA = {"air": (1.204, 1.81e-5), "fresh_water": (998.0, 1.0e-3), "sea_water": (1025.0, 1.08e-3)}
 # DNV-RP-H103 Table A-2: added-mass coefficient of a rectangular plate against aspect ratio.
@@ -117,6 +125,18 @@ class Finger:
     poisson_ratio: float
     density: float
     damping_ratio: float
+    tip: str = "rounded"
+    contact_thickness: float | None = None
+
+    @property
+    def collision_radius(self) -> float:
+        """Distance of the contact surface from the centreline [m]: contact_thickness / 2 (default h / 2)."""
+        return (self.thickness if self.contact_thickness is None else self.contact_thickness) / 2
+
+    @property
+    def own_contact_thickness(self) -> bool:
+        """True when the contact envelope is the finger's own thickness (contact_thickness unset or equal)."""
+        return self.contact_thickness is None or abs(self.contact_thickness - self.thickness) <= 1e-12 * self.thickness
 
     @property
     def area(self) -> float:
@@ -210,6 +230,9 @@ class Scenario:
         """Everything that defines the physics (not the engine settings), as plain data."""
         data = asdict(self)
         data.pop("backends"), data.pop("source")
+        for key, default in CONTACT_DEFAULTS.items():  # unset, they leave the hash of older specs as it was
+            if data["finger"][key] == default:
+                del data["finger"][key]
         return data
 
     @property
@@ -266,7 +289,8 @@ def _check_actuator(act: dict, problems: Problems) -> None:
 
 
 def _check_obstacles(obstacles: list, finger: dict, problems: Problems) -> None:
-    length, half_w, half_h = finger["length"], finger["width"] / 2, finger["thickness"] / 2
+    length, half_w = finger["length"], finger["width"] / 2
+    half_h = max(finger["thickness"], finger["contact_thickness"] or 0.0) / 2
     for i, ob in enumerate(obstacles):
         lo = np.subtract(ob.position, np.divide(ob.size, 2))
         hi = np.add(ob.position, np.divide(ob.size, 2))
