@@ -114,3 +114,41 @@ def test_reported_curvature_is_the_joint_angle_over_the_spring_length():
     obs = run(sc, n_links=10)
     np.testing.assert_allclose(obs.curvature_1pm, 5e-3 / sc.finger.bending_stiffness, rtol=2e-3)
     np.testing.assert_allclose(obs.curvature_s_m, (np.arange(10) + 0.5) * 0.01)
+
+
+KNIFE_EDGE = """
+[finger]
+length = "80 mm"
+thickness = "{h} mm"
+damping_ratio = 1.0
+[actuator]
+model = "constant_moment"
+moment = {{ times = [0.0, 0.3, 1.0], values = ["0 N*m", "{M} N*m", "{M} N*m"] }}
+[environment]
+gravity = [0, 0, 0]
+[[obstacles]]
+size = ["2 mm", "40 mm", "10 mm"]
+position = ["77 mm", "0 mm", "{z} mm"]
+friction = {mu}
+"""
+
+
+@pytest.mark.parametrize("h_mm, mu", [(5, 0.0), (5, 0.3), (10, 0.3)])
+def test_knife_edge_prop_carries_the_reaction_less_the_friction_couple(h_mm, mu):
+    """A 2 mm wide box whose top is 1 um under the straight finger props it at its far edge a = 78 mm.
+
+    Loading bends the finger, so its bottom face slides toward the clamp over the edge: the friction
+    T = mu N on the finger points along +x at h / 2 under the centreline, a couple h T / 2 against M.
+    Small deflection: N = 3 (M - h T / 2) / (2 a), i.e. N = 3 M / (2 a) / (1 + 3 mu h / (4 a)).
+    """
+    from conftest import make
+
+    length, a, h = 0.08, 0.078, h_mm * 1e-3
+    probe = make(f'[finger]\nthickness = "{h_mm} mm"\n[actuator]\nmodel = "constant_moment"\nmoment = "0 N*m"\n')
+    moment = 2 * probe.finger.bending_stiffness * 0.002 / length**2  # a free tip would sink 2 mm
+    body = KNIFE_EDGE.format(h=h_mm, M=moment, z=-h_mm / 2 - 0.001 - 5, mu=mu)
+    force = run(make(body, duration="1.0 s", interval="0.1 s")).contact_force_n
+    normal = 1.5 * moment / a / (1 + 0.75 * mu * h / a)
+    assert -force[2] == pytest.approx(normal, rel=0.01)
+    slope = 2 * 0.002 / length  # bound on the tilt of the contact normal at the edge [rad]
+    assert abs(force[0] / force[2] - mu) <= slope + 1e-3  # sliding: on the cone, tilted with the finger
