@@ -383,10 +383,12 @@ def pitch(p, orientation) -> float:
 
 
 FRICTION_FORCE_UNMEASURED = (
-    "contact force not reported with friction: on a cantilever propped at its tip under a tip couple, the held "
-    "box read a tangential force above mu times the normal one at mu = 0.5 (0.10 N against 0.072 N) and half "
-    "the frictionless normal force; frictionless, the same reading is within 5 % of 3M/(2L). The friction "
-    "itself (Bullet's kDF 1 times the box's mu) is not validated")
+    "contact force not reported with friction (unsupported: the held box's constraint force is no measurement "
+    "there): on a cantilever propped at its tip under a tip couple it read a tangential force above mu times "
+    "the normal one at mu = 0.5 (0.10 N against 0.072 N) and half the frictionless normal force; on a 2.5 mm "
+    "knife edge at mu = 0.3 it wandered between 0.85 and 1.49 x 3M/(2L) over t = 0.3-0.6 s, with an "
+    "out-of-plane |F_y| up to 0.12 |F_z| in a planar case, where frictionless it settles at 0.93-0.97. The "
+    "friction itself (Bullet's kDF 1 times the box's mu) is not validated")
 
 
 class PybulletFem(Backend):

@@ -241,3 +241,22 @@ friction = 0.5
                      {"elements_length": 5, "elements_thickness": 1}, times=[0.01])
     assert trace.final["contact_force_n"] is None
     assert any("contact force not reported with friction" in n for n in trace.notes)
+
+
+KNIFE_EDGE = """
+[[obstacles]]
+size = ["2 mm", "40 mm", "10 mm"]
+position = ["{x} mm", "0 mm", "-8.001 mm"]
+friction = 0.3
+"""
+
+
+def test_chain_knife_edge_prop_with_friction_within_3_percent():
+    # a 2 mm wide box 1 um under the straight finger, its far edge at a = L - 2 mm: R = 3 M / (2 a) in
+    # small deflection; friction 0.3 on the sliding face shifts it by at most 3 mu h / (4 a) = 1.7 %
+    length = 0.1
+    sc = scenario(KNIFE_EDGE.format(x=length * 1e3 - 3), M=1.0, T=0.5)
+    _, obs = history("pybullet_chain", sc, links=20)
+    expected = 1.5 * 1e-3 / (length - 0.002)
+    assert -obs.contact_force_n[2] == pytest.approx(expected, rel=0.03)
+    assert abs(obs.contact_force_n[0]) <= 0.3 * 1.01 * abs(obs.contact_force_n[2])
