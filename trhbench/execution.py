@@ -210,8 +210,11 @@ def references_for(scenarios: list[spec.Scenario], timeout_s: float = 600.0, wor
 
 
 def execute(cases: list[Case], run_dir: Path, scenarios: list[spec.Scenario], *, workers: int = 1,
-            scheduler: str | None = None, resume: bool = False, command=None) -> tuple[list[dict], bool]:
+            scheduler: str | None = None, resume: bool = False, command=None,
+            batch: int | None = 1) -> tuple[list[dict], bool]:
     """Run the cases (those not already finished in run_dir when `resume`) into run_dir/results.json.
+
+    batch : cases of one backend per process (`runner.iter_cases`; None: automatic).
 
     Returns the records in case order and whether the run is complete (False after an interrupt,
     when results.json holds the cases finished so far).
@@ -230,14 +233,15 @@ def execute(cases: list[Case], run_dir: Path, scenarios: list[spec.Scenario], *,
     with held_signals() as gate, open(run_dir / JOURNAL, "a", encoding="utf-8") as journal:
         try:
             gate.open()
-            complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler)
+            complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch)
             gate.close()
         except KeyboardInterrupt:  # the handler closed the gate: no second one can cut what follows
             print("\ninterrupted: keeping the finished cases", file=sys.stderr)
         bar.close()
         records = [r for r in slots if r is not None]
         extra = {"cases_total": len(cases), "cases_done": len(records), "complete": complete,
-                 "workers": None if scheduler else workers, "scheduler": scheduler}
+                 "workers": None if scheduler else workers, "scheduler": scheduler,
+                 "batch": None if scheduler else ("auto" if batch is None else batch)}
         results.write(run_dir, records, refs, command=command, extra_manifest=extra, other_records=others)
     if complete:
         (run_dir / JOURNAL).unlink(missing_ok=True)
@@ -264,9 +268,9 @@ def _old_references(run_dir: Path, others: list[dict]) -> dict:
     return {k: v for k, v in refs.items() if k in keys}
 
 
-def _run_into(slots, todo, cases, journal, bar, workers, scheduler) -> bool:
+def _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch) -> bool:
     """Fill slots[todo] as cases finish, appending each record to the journal; True when all finished."""
-    with closing(iter_cases([cases[i] for i in todo], workers, scheduler)) as finished:
+    with closing(iter_cases([cases[i] for i in todo], workers, scheduler, batch)) as finished:
         for j, record in finished:
             slots[todo[j]] = record
             journal.write(results.dumps(record) + "\n")

@@ -1,7 +1,9 @@
 """Runs scenario x backend cases, each in its own process with a timeout, into result records.
 
 Cases run on a local pool (`workers` at once) or on a Dask distributed cluster (`scheduler`);
-either way every case is one `run_case` call, so the records are the same.
+either way every case is one `run_case` call, so the records are the same. Locally, cases of one
+backend may also run as a batch (`iter_batch`): several cases one after another in one process,
+each with its own timeout and record, which spares small cases the process start.
 """
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import json
 import math
 import multiprocessing
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -33,6 +36,8 @@ PRELOAD = ["trhbench.worker", "trhbench.model", "trhbench.backends.base", "trhbe
 # parallel sweeps run cases side by side instead. Set before the fork server or a worker starts.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+AUTO_BATCH = 50  # cases per process where batching is automatic: a lost batch re-runs at most 50 alone
+POLL_S = 0.01  # (seconds) how often a batch's parent looks for the next finished case
 
 
 @dataclass(frozen=True)
@@ -74,10 +79,10 @@ class Live:
             _kill_group(pid)
 
 
-def run_cases(cases: list[Case], workers: int = 1, progress=None, scheduler=None) -> list[dict]:
+def run_cases(cases: list[Case], workers: int = 1, progress=None, scheduler=None, batch: int | None = 1) -> list[dict]:
     """Records of all cases, in the order given; `progress(i, n, record)` after each."""
     records: list = [None] * len(cases)
-    with closing(iter_cases(cases, workers, scheduler)) as finished:
+    with closing(iter_cases(cases, workers, scheduler, batch)) as finished:
         for done, (i, record) in enumerate(finished, 1):
             records[i] = record
             if progress:
@@ -85,16 +90,21 @@ def run_cases(cases: list[Case], workers: int = 1, progress=None, scheduler=None
     return records
 
 
-def iter_cases(cases: list[Case], workers: int = 1, scheduler=None):
+def iter_cases(cases: list[Case], workers: int = 1, scheduler=None, batch: int | None = 1):
     """(index, record) of each case as it finishes.
 
     workers : cases at once on this machine (ignored with `scheduler`)
     scheduler : a Dask scheduler address ("tcp://host:8786") or None for the local pool
+    batch : cases of one backend per process (1: each case alone; None: AUTO_BATCH for the backends
+        that declare `batch_safe`, 1 for the others); ignored with `scheduler`
     Closing the iterator early (or an interrupt) kills the running cases and drops their records.
     """
     if scheduler:
         return _iter_dask(cases, scheduler)
-    return _iter_local(cases, max(1, workers))
+    units = batches(cases, batch, max(1, workers))
+    if all(len(u) == 1 for u in units):
+        return _iter_local(cases, max(1, workers))
+    return _iter_batched(cases, units, max(1, workers))
 
 
 def _iter_local(cases: list[Case], workers: int):
@@ -107,6 +117,65 @@ def _iter_local(cases: list[Case], workers: int):
     finally:
         live.stop()
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def batches(cases: list[Case], size: int | None, workers: int = 1) -> list[list[int]]:
+    """Indices of the cases grouped into batches: cases of one backend, at most `size` a batch (None:
+    AUTO_BATCH where the backend declares `batch_safe`, else 1), and at least `workers` batches of a
+    backend that has that many cases, so that a sweep of one backend still fills the pool. A batch
+    takes every k-th case of its backend, so that coarse and fine grid points mix."""
+    groups: dict[str, list[int]] = {}
+    for i, case in enumerate(cases):
+        groups.setdefault(case.backend, []).append(i)
+    out = []
+    for backend, index in groups.items():
+        limit = _batch_size(backend, size)
+        count = max(math.ceil(len(index) / limit), min(workers, len(index)))
+        out += [index[j::count] for j in range(count)]
+    return sorted(out)
+
+
+def _batch_size(backend: str, size: int | None) -> int:
+    """Cases a batch of this backend may hold: 1 where its engine is not installed (skipped rows)."""
+    if (size or 0) == 1 or registry.missing(backend):
+        return 1
+    if size is not None:
+        return size
+    try:
+        return AUTO_BATCH if getattr(registry.load_class(backend), "batch_safe", False) else 1
+    except Exception:  # a backend module that does not import: each of its cases gets its own row
+        return 1
+
+
+def _iter_batched(cases: list[Case], units: list[list[int]], workers: int):
+    """(index, record) as cases finish, each unit of `batches` on one pool thread."""
+    live, done = Live(), queue.Queue()
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="trhbench-batch")
+    for unit in units:
+        pool.submit(_run_unit, [cases[i] for i in unit], unit, live, done)
+    try:
+        for _ in range(len(cases)):
+            yield done.get()
+    finally:
+        live.stop()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_unit(cases: list[Case], index: list[int], live: Live, done: queue.Queue) -> None:
+    """Put (index, record) of each case of one unit on `done`: alone, or as a batch."""
+    reported = set()
+    try:
+        if len(cases) == 1:
+            done.put((index[0], _run_safely(cases[0], live)))
+            return
+        with closing(iter_batch(cases, live)) as finished:
+            for k, rec in finished:
+                reported.add(k)
+                done.put((index[k], rec))
+    except Exception as exc:  # a harness bug must still leave every case a row, or the run would wait forever
+        for k, case in enumerate(cases):
+            if k not in reported:
+                done.put((index[k], _lost_record(case, f"batch runner failed: {type(exc).__name__}: {exc}")))
 
 
 def _iter_dask(cases: list[Case], address: str):
@@ -141,6 +210,74 @@ def _warn_if_daemonic(client) -> None:
 def _run_safely(case: Case, live: Live | None = None) -> dict:
     try:
         return run_case(case, live)
+    except Exception as exc:  # e.g. the scenario file vanished: a row, never a lost run
+        return _lost_record(case, f"{type(exc).__name__}: {exc}")
+
+
+def iter_batch(cases: list[Case], live: Live | None = None, fork: bool | None = None):
+    """(k, record) of each of the cases (of one backend) as it finishes, all run one after another
+    in one worker process.
+
+    Each case keeps its own timeout, clocked from the previous case's report (the first one's from
+    the process start, as a lone case's is). A case over its time gets its `timeout` row and the
+    process is killed; if the process dies, the case it was running is not blamed blind: every case
+    not yet reported then runs in a process of its own, so the faulty one gets its own row.
+    """
+    live = live or Live()
+    k, overdue = yield from _batch_records(cases, live, fork)
+    if overdue is not None:
+        yield k, _record_safely(cases[k], overdue, live)
+        k += 1
+    for j in range(k, len(cases)):
+        if live.stopped:
+            return
+        yield j, _run_safely(cases[j], live)
+
+
+def _batch_records(cases: list[Case], live: Live, fork: bool | None):
+    """Yield (k, record) as the batch's worker reports; return (first unreported k, its timeout raw
+    dict or None) once the worker has ended."""
+    with tempfile.TemporaryDirectory(prefix="trhbench-batch-") as tmp:
+        inp, out, err = Path(tmp, "batch.json"), Path(tmp, "out"), Path(tmp, "stderr.txt")
+        out.mkdir()
+        inp.write_text(json.dumps({"batch": [_job(c) for c in cases]}))
+        since = time.time()  # wall clock, as the result files' mtimes: when the worker began each case
+        proc = _Worker((str(inp), str(out), str(err)), live, _can_fork() if fork is None else fork)
+        try:
+            for k, case in enumerate(cases):
+                raw = _await(out / f"{k}.json", proc, since, case.timeout_s)
+                if raw is None or raw["status"] == "timeout":
+                    return k, raw
+                finished = os.stat(out / f"{k}.json").st_mtime  # the parent's own work on records does not count
+                raw["process_s"], since = finished - since, finished
+                if raw["status"] == "failed":
+                    raw["stderr_tail"] = err.read_text(errors="replace")[-2000:] if err.exists() else ""
+                yield k, _record_safely(case, raw, live)
+            return len(cases), None
+        finally:
+            proc.end()
+
+
+def _await(path: Path, proc: "_Worker", since: float, timeout_s: float) -> dict | None:
+    """The raw trace the worker writes at path; a timeout raw dict once timeout_s [s] have passed
+    since `since` (time.time) with the worker still running; None if it ended without writing it."""
+    ended = False
+    while not path.exists():
+        if ended:
+            return None
+        left = since + timeout_s - time.time()
+        ended = proc.wait(min(POLL_S, max(left, 0.0))) is not None  # then look once more: it may have just written
+        if left <= 0 and not ended:
+            return {"status": "timeout", "message": f"exceeded the {timeout_s:g} s case timeout"}
+    return json.loads(path.read_text())
+
+
+def _record_safely(case: Case, raw: dict, live: Live) -> dict:
+    """The record of a case from its raw trace, its reference from the cache (or computed)."""
+    try:
+        scenario = spec.load(case.scenario)
+        ref = reference_for(scenario, case.timeout_s, live) if raw["status"] == "ok" else None
+        return record(scenario, case, raw, ref)
     except Exception as exc:  # e.g. the scenario file vanished: a row, never a lost run
         return _lost_record(case, f"{type(exc).__name__}: {exc}")
 
@@ -243,9 +380,13 @@ def record_key(record: dict) -> str:
 def spawn(case: Case, live: Live | None = None, fork: bool | None = None) -> dict:
     """The case's raw trace dict from its own process (`fork`: from the preloaded fork server, or a
     fresh interpreter; default: fork where possible)."""
-    job = {"scenario": str(spec.resolve(case.scenario)), "backend": case.backend, "settings": case.settings,
-           "quick": case.quick}
-    return _spawn_job(job, case.timeout_s, live or Live(), fork)
+    return _spawn_job(_job(case), case.timeout_s, live or Live(), fork)
+
+
+def _job(case: Case) -> dict:
+    """What the worker needs of a case."""
+    return {"scenario": str(spec.resolve(case.scenario)), "backend": case.backend, "settings": case.settings,
+            "quick": case.quick}
 
 
 def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None) -> dict:
@@ -254,8 +395,11 @@ def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None
         inp, out, err = Path(tmp, "case.json"), Path(tmp, "out.json"), Path(tmp, "stderr.txt")
         inp.write_text(json.dumps(job))
         started = time.perf_counter()
-        launch = _fork if (_can_fork() if fork is None else fork) else _exec
-        code = launch(timeout_s, live, (str(inp), str(out), str(err)))
+        proc = _Worker((str(inp), str(out), str(err)), live, _can_fork() if fork is None else fork)
+        try:
+            code = proc.wait(timeout_s)
+        finally:
+            proc.end()
         if code is None:
             return {"status": "timeout", "message": f"exceeded the {timeout_s:g} s case timeout"}
         elapsed = time.perf_counter() - started
@@ -282,55 +426,53 @@ def _fork_context():
     return ctx
 
 
-def _fork(timeout_s: float, live: Live, paths: tuple[str, str, str]) -> int | None:
-    """Run the worker in a process forked from the preloaded server; exit code, or None on timeout."""
-    proc = _fork_context().Process(target=_forked_worker, args=paths, daemon=False)
-    proc.start()
-    if not live.add(proc.pid):
-        _kill_group(proc.pid)
-    try:
-        proc.join(timeout_s)
-        if proc.exitcode is None:
-            _kill_group(proc.pid)
-            proc.join()
-            return None
-        return proc.exitcode
-    finally:
-        live.discard(proc.pid)
+class _Worker:
+    """A worker process in its own process group, registered with `live`: forked from the preloaded
+    server (`fork`), or a fresh interpreter. paths: the job file, the output path, the stderr file."""
+
+    def __init__(self, paths: tuple[str, str, str], live: Live, fork: bool):
+        if fork:
+            self.proc = _fork_context().Process(target=_forked_worker, args=paths, daemon=False)
+            self.proc.start()
+        else:
+            with open(paths[2], "wb") as errfile:
+                self.proc = subprocess.Popen([sys.executable, "-m", "trhbench.worker", *paths[:2]],
+                                             stdout=errfile, stderr=errfile, start_new_session=True)
+        self.live, self.pid = live, self.proc.pid
+        if not live.add(self.pid):
+            _kill_group(self.pid)
+
+    def wait(self, timeout_s: float | None) -> int | None:
+        """The exit code, or None while it still runs after timeout_s [s]."""
+        if isinstance(self.proc, subprocess.Popen):
+            try:
+                return self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                return None
+        self.proc.join(timeout_s)
+        return self.proc.exitcode
+
+    def end(self) -> None:
+        """Kill its group if it still runs (a timeout also kills what the engine started), reap it."""
+        try:
+            if self.wait(0) is None:
+                _kill_group(self.pid)
+                self.wait(None)
+        finally:
+            self.live.discard(self.pid)
 
 
 def _forked_worker(inp: str, out: str, err: str) -> None:
-    """Child side of `_fork`: own process group, stdout and stderr to a file, then the worker."""
+    """Child side of a forked `_Worker`: own process group, stdout and stderr to a file, then the worker."""
     os.setsid()  # its own group, so a timeout also kills what the engine started
     fd = os.open(err, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     from trhbench import worker
 
-    with open(inp, encoding="utf-8") as fh:
-        text = json.dumps(worker.dispatch(json.load(fh)))  # one C-encoder call: 2-3x faster than json.dump
-    with open(out, "w", encoding="utf-8") as fh:
-        fh.write(text)
+    worker.main([inp, out])
     sys.stdout.flush(), sys.stderr.flush()
     os._exit(0)  # skip the parent's atexit hooks that the fork inherited
-
-
-def _exec(timeout_s: float, live: Live, paths: tuple[str, str, str]) -> int | None:
-    """Run the worker in a fresh interpreter; exit code, or None on timeout."""
-    inp, out, err = paths
-    with open(err, "wb") as errfile:
-        proc = subprocess.Popen([sys.executable, "-m", "trhbench.worker", inp, out],
-                                stdout=errfile, stderr=errfile, start_new_session=True)
-    if not live.add(proc.pid):
-        _kill_group(proc.pid)
-    try:
-        return proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        _kill_group(proc.pid)
-        proc.wait()
-        return None
-    finally:
-        live.discard(proc.pid)
 
 
 def _kill_group(pid: int) -> None:

@@ -2,10 +2,15 @@
 
 Writes the case's `Trace` (raw observations and timings, no metrics) to OUT.json; the parent turns
 it into a record. A crash, hang or NaN in the engine can only take this process down.
+
+A batch (`{"batch": [case, ...]}` in CASE.json, OUT a folder) runs its cases one after another in
+this process and writes each trace to OUT/<k>.json the moment it finishes, so a crash in case k
+loses none of the cases before it.
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
 import traceback
 
@@ -62,14 +67,28 @@ def dispatch(job: dict) -> dict:
     return reference_job(job) if "reference" in job else run(job)
 
 
+def run_batch(cases: list[dict], out_dir: str) -> None:
+    """Each case through `run`, in order, its trace written to out_dir/<k>.json as it finishes."""
+    for k, case in enumerate(cases):
+        write_json(os.path.join(out_dir, f"{k}.json"), run(case))
+
+
+def write_json(path: str, result: dict) -> None:
+    """The result at path, whole or not at all (the parent polls for it while the worker runs)."""
+    text = json.dumps(result)  # one C-encoder call: 2-3x faster than json.dump for many frames
+    with open(path + ".part", "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(path + ".part", path)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     with open(argv[0], encoding="utf-8") as fh:
         case = json.load(fh)
-    result = dispatch(case)
-    text = json.dumps(result)  # one C-encoder call: 2-3x faster than json.dump for many frames
-    with open(argv[1], "w", encoding="utf-8") as fh:
-        fh.write(text)
+    if "batch" in case:
+        run_batch(case["batch"], argv[1])
+        return 0
+    write_json(argv[1], dispatch(case))
     return 0
 
 
