@@ -84,3 +84,11 @@ def test_a_hang_inside_a_batch_times_out_alone_and_the_rest_run(tmp_path):
     got = [(r["settings"]["fault"], r["status"]) for r in records]
     assert got == [("none", "ok"), ("hang", "timeout"), ("none", "ok"), ("hang", "timeout")]
     assert all("3 s case timeout" in r["message"] for r in records if r["status"] == "timeout")
+
+
+def test_automatic_batches_only_for_backends_that_declare_batch_safe():
+    cases = [Case("s", "analytic", {"points": n}) for n in (3, 5, 7)]
+    assert batches(cases, None, 1) == [[0], [1], [2]]
+    if available("mujoco_chain"):
+        chain = [Case("s", "mujoco_chain", {"n_links": n}) for n in range(2, 8)]
+        assert batches(chain, None, 2) == [[0, 2, 4], [1, 3, 5]]
