@@ -54,57 +54,79 @@ def suffix_matrix(values: np.ndarray) -> np.ndarray:
     return tail[np.maximum(idx[:, None], idx[None, :])]
 
 
-def _joint_kernel(x, y, angle, vx, vy, omega, mass, half, inertia, rotary, damping, ma, rot_added, qd_prev):
+def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols):
     """Joint-space solve without contacts in loop form, for numba (same equations as JointSpace).
 
-    ma (n,) and rot_added (n, n) are zero without a dense fluid; `rotary` includes rot_added;
-    damping (n,) is dt c / l. Returns qd (n,) and the links' vx, vy, omega (n,).
+    state (n, 6): x, y, angle, vx, vy, omega of the links (pymunk's velocities in, the corrected ones
+    out); links (5, n): mass, half length, rotary inertia, dt c / l, normal added mass (zero without a
+    dense fluid); `rotary` (n, n) includes rot_added. qd (n,) holds the last joint rates and gets the
+    new ones; out gets x, y, vx, vy, omega in its columns vel_cols (the batch record layout).
+    O(n^2): the sums over links k >= max(i, j) of the lever products are suffix sums of the links'
+    moments (m, m x, m y, m r^2), expanded in the joint coordinates.
     """
+    x, y, angle, vx, vy, omega = state[:, 0], state[:, 1], state[:, 2], state[:, 3], state[:, 4], state[:, 5]
+    mass, half, inertia, damping, ma = links[0], links[1], links[2], links[3], links[4]
     n = x.size
     jx, jy = x - np.cos(angle) * half, y - np.sin(angle) * half
     nx, ny = -np.sin(angle), np.cos(angle)
-    lhs = rotary.copy()
+    sums = np.zeros((10, n))  # suffix sums over k >= index: m, m x, m y, m r^2, then the added mass'
+    s0, sx, sy, srr, a_xx, a_xy, a_yy, a_xc, a_yc, a_cc = sums
     rhs = np.zeros(n)
-    m_a = np.zeros((n, n))
-    tail = 0.0
+    t0 = tx = ty = trr = tw = tmvx = tmvy = tcross = 0.0
+    b_xx = b_xy = b_yy = b_xc = b_yc = b_cc = 0.0
     for k in range(n - 1, -1, -1):
-        tail += inertia[k] * omega[k]
-        rhs[k] += tail
-    for k in range(n):
-        for i in range(k + 1):
-            pxi, pyi = jy[i] - y[k], x[k] - jx[i]
-            rhs[i] += mass[k] * (vx[k] * pxi + vy[k] * pyi)
-            pni = pxi * nx[k] + pyi * ny[k]
-            for j in range(i + 1):
-                pxj, pyj = jy[j] - y[k], x[k] - jx[j]
-                pnj = pxj * nx[k] + pyj * ny[k]
-                lhs[i, j] += mass[k] * (pxi * pxj + pyi * pyj)
-                m_a[i, j] += ma[k] * pni * pnj
+        m = mass[k]
+        t0 += m
+        tx += m * x[k]
+        ty += m * y[k]
+        trr += m * (x[k] * x[k] + y[k] * y[k])
+        tw += inertia[k] * omega[k]
+        tmvx += m * vx[k]
+        tmvy += m * vy[k]
+        tcross += m * (vy[k] * x[k] - vx[k] * y[k])
+        s0[k], sx[k], sy[k], srr[k] = t0, tx, ty, trr
+        rhs[k] = tw + jy[k] * tmvx - jx[k] * tmvy + tcross
+        c = x[k] * ny[k] - y[k] * nx[k]  # p_i . n_k = jy_i nx_k - jx_i ny_k + c_k
+        w = ma[k]
+        b_xx += w * nx[k] * nx[k]
+        b_xy += w * nx[k] * ny[k]
+        b_yy += w * ny[k] * ny[k]
+        b_xc += w * nx[k] * c
+        b_yc += w * ny[k] * c
+        b_cc += w * c * c
+        a_xx[k], a_xy[k], a_yy[k], a_xc[k], a_yc[k], a_cc[k] = b_xx, b_xy, b_yy, b_xc, b_yc, b_cc
+    lhs = rotary.copy()
+    m_a = np.zeros((n, n))
     for i in range(n):
-        for j in range(i):
+        for j in range(i + 1):  # k >= max(i, j) = i
+            lhs[i, j] += (s0[i] * (jx[i] * jx[j] + jy[i] * jy[j]) - sy[i] * (jy[i] + jy[j])
+                          - sx[i] * (jx[i] + jx[j]) + srr[i])
+            m_a[i, j] = (jy[i] * jy[j] * a_xx[i] - (jy[i] * jx[j] + jx[i] * jy[j]) * a_xy[i]
+                         + jx[i] * jx[j] * a_yy[i] + (jy[i] + jy[j]) * a_xc[i] - (jx[i] + jx[j]) * a_yc[i] + a_cc[i])
             lhs[j, i] = lhs[i, j]
             m_a[j, i] = m_a[i, j]
-    rhs += (m_a + rot_added) @ qd_prev
+    rhs += (m_a + rot_added) @ qd
     lhs += m_a
     for i in range(n):
         lhs[i, i] += damping[i]
-    qd = np.linalg.solve(lhs, rhs)
-    out_vx, out_vy, out_w = np.zeros(n), np.zeros(n), np.zeros(n)
-    spin = 0.0
+    qd[:] = np.linalg.solve(lhs, rhs)
+    spin = sum_jy = sum_jx = 0.0
     for k in range(n):
         spin += qd[k]
-        out_w[k] = spin
-        for j in range(k + 1):
-            out_vx[k] += (jy[j] - y[k]) * qd[j]
-            out_vy[k] += (x[k] - jx[j]) * qd[j]
-    return qd, out_vx, out_vy, out_w
+        sum_jy += jy[k] * qd[k]
+        sum_jx += jx[k] * qd[k]
+        vx[k], vy[k], omega[k] = sum_jy - y[k] * spin, x[k] * spin - sum_jx, spin
+        for c in range(5):
+            out[k, vel_cols[c]] = state[k, (0, 1, 3, 4, 5)[c]]
 
 
-def _close_pivots(x, y, angle, half, pivot_x, pivot_y):
-    """Shift the links (in place, angles kept) so that each link starts where its parent ends.
-
-    x, y, angle : (n,) link centres and angles; half : (n,) half lengths; pivot: the clamp's pivot.
-    """
+def _read_closed(raw, cols, state, half, pivot_x, pivot_y):
+    """state (n, 6) from the batch records raw (columns `cols`), then the links shifted (angles kept)
+    so that each starts where its parent ends; half : (n,) half lengths; pivot: the clamp's pivot."""
+    for k in range(state.shape[0]):
+        for c in range(6):
+            state[k, c] = raw[k, cols[c]]
+    x, y, angle = state[:, 0], state[:, 1], state[:, 2]
     shift_x, shift_y = 0.0, 0.0
     end_x, end_y = pivot_x, pivot_y
     for k in range(x.size):
@@ -151,13 +173,12 @@ class JointSpace:
         self.damping = np.diag(damping * dt)
         self.qd = np.zeros(n)
         self.kernel = _compiled(_joint_kernel)
-        self.kernel_args = (mass, self.half, inertia, self.rotary, damping * dt,
-                            np.zeros(n) if added is None else added[0],
-                            np.zeros((n, n)) if added is None else self.rot_added)
+        links = np.vstack([mass, self.half, inertia, damping * dt, np.zeros(n) if added is None else added[0]])
+        self.kernel_args = (links, self.rotary, np.zeros((n, n)) if added is None else self.rot_added)
         if self.kernel is not None:  # compile (or load from the cache) now, inside the timed setup
-            state = np.zeros((n, 6))  # columns of a state array, the layout the steps pass
+            state = np.zeros((n, 6))  # the layout the steps pass
             state[:, 0] = np.cumsum(lengths) - lengths / 2
-            self.kernel(*(state[:, i] for i in range(6)), *self.kernel_args, self.qd)
+            self.kernel(state, *self.kernel_args, self.qd, np.zeros((n, 5)), np.arange(5))
         self.slop, self.bias = slop, bias  # contact overlap allowed; fraction of the rest pushed out per step
 
     def mass_matrix(self, x, y, angle):
@@ -179,9 +200,6 @@ class JointSpace:
     def correct(self, x, y, angle, vx, vy, omega, contacts=()):
         """Damped, added-mass- and contact-corrected link velocities vx, vy (n,), spins (n,) from pymunk's,
         and the contact impulse on the obstacles (2,)."""
-        if not contacts and self.kernel is not None:
-            self.qd, vx, vy, spin = self.kernel(x, y, angle, vx, vy, omega, *self.kernel_args, self.qd)
-            return vx, vy, spin, np.zeros(2)
         lhs, (px, py, mpx, mpy), (jx, jy), m_a = self.mass_matrix(x, y, angle)
         lhs = lhs + self.damping
         rhs = vx @ mpx + vy @ mpy + np.cumsum((self.inertia * omega)[::-1])[::-1]
@@ -192,6 +210,11 @@ class JointSpace:
             rhs, impulse = self._contact(lhs, rhs, jx, jy, contacts)
         self.qd = self.posv(lhs, rhs)[1]
         return px @ self.qd, py @ self.qd, np.cumsum(self.qd), impulse
+
+    def free_step(self, state, out, vel_cols) -> None:
+        """`correct` without contacts, compiled: state (n, 6) gets the corrected velocities in place and
+        out (>= n, 5) the batch records (x, y, vx, vy, omega in columns vel_cols)."""
+        self.kernel(state, *self.kernel_args, self.qd, out, vel_cols)
 
     def _contact(self, lhs, rhs, jx, jy, contacts):
         """Signorini–Coulomb contact impulses by projected Gauss–Seidel in joint space.
@@ -223,26 +246,37 @@ class JointSpace:
         return rhs + g.T @ lam, imp
 
 
-def _pgs(w, v0, target, mu, sweeps: int = 40):
-    """Projected Gauss–Seidel on W lambda + v0 >= target: normals >= 0, tangents in the friction cone.
-
-    w : (m, m) Delassus matrix; the first m_c rows are normals, then (with `mu`) m_c tangents.
-    """
+def _pgs_kernel(w, v0, target, mu, m_c, sweeps):
+    """Projected Gauss–Seidel sweeps in loop form, for numba (see `_pgs`); mu (m - m_c,) per tangent row."""
     m = w.shape[0]
-    m_c = m if mu is None else m // 2
-    lam = [0.0] * m
-    wl, v0l, tl = w.tolist(), v0.tolist(), target.tolist()
+    lam = np.zeros(m)
     for _ in range(sweeps):
         for i in range(m):
-            row = wl[i]
-            resid = tl[i] - v0l[i] - sum(row[j] * lam[j] for j in range(m))
-            new = lam[i] + resid / row[i]
+            acc = 0.0
+            for j in range(m):
+                acc += w[i, j] * lam[j]
+            new = lam[i] + (target[i] - v0[i] - acc) / w[i, i]
             if i < m_c:
                 lam[i] = max(0.0, new)
             else:
                 bound = mu[i - m_c] * lam[i - m_c]
                 lam[i] = min(max(new, -bound), bound)
-    return np.array(lam)
+    return lam
+
+
+_PGS = []  # the compiled kernel, once (or the plain function without numba)
+
+
+def _pgs(w, v0, target, mu, sweeps: int = 40):
+    """Projected Gauss–Seidel on W lambda + v0 >= target: normals >= 0, tangents in the friction cone.
+
+    w : (m, m) Delassus matrix; the first m_c rows are normals, then (with `mu`) m_c tangents.
+    """
+    if not _PGS:
+        _PGS.append(_compiled(_pgs_kernel) or _pgs_kernel)
+    m_c = w.shape[0] if mu is None else w.shape[0] // 2
+    mu = np.zeros(0) if mu is None else np.ascontiguousarray(mu, dtype=float)
+    return _PGS[0](np.ascontiguousarray(w), np.ascontiguousarray(v0), np.ascontiguousarray(target), mu, m_c, sweeps)
 
 
 class PymunkChain(Backend):
@@ -426,18 +460,24 @@ class PymunkChain(Backend):
                          lay_v[fields.VELOCITY][0] + 1, lay_v[fields.ANGULAR_VELOCITY][0]]
         lay_l = self._pm.batch.get_body_layout(self.f_load)
         self.load_cols = [lay_l[fields.FORCE][0], lay_l[fields.FORCE][0] + 1, lay_l[fields.TORQUE][0]]
-        self.buf, self.out = self._pm.batch.Buffer(), self._pm.batch.Buffer()
+        batch = self._pm.batch
+        self.buf, self.out_vel, self.out_load = batch.Buffer(), batch.Buffer(), batch.Buffer()
         self.rows = self._batch_rows()
         # one record per body pymunk iterates (the static body last): velocities and loads stay zero on it
         self.vel_out, self.loads = np.zeros((self.rows.size + 1, 5)), np.zeros((self.rows.size + 1, 3))
+        # the buffers export these arrays (pymunk reads them in place): each step only writes into them
+        self.out_vel.set_float_buf(self.vel_out)
+        self.out_load.set_float_buf(self.loads)
         self.half_u = self.lengths / 2 / self.u.L
         self.clamp_pivot = np.array([self.link / 2 / self.u.L, 0.0])
         self.state = np.zeros((self.n, 6))
         self.state[:, 0] = [b.position.x for b in self.bodies]
-        self.closer = _compiled(_close_pivots)
-        if self.closer is not None:  # compile (or load) inside the timed setup, on a copy of the state
-            probe = self.state.copy()
-            self.closer(probe[:, 0], probe[:, 1], probe[:, 2], self.half_u, self.clamp_pivot[0], self.clamp_pivot[1])
+        self.cols, self.vel_cols = np.array(self.cols), np.array(self.vel_cols)  # int arrays: for numba and fancy indexing
+        self.reader = _compiled(_read_closed)
+        if self.reader is not None:  # compile (or load) inside the timed setup, on a copy of the state
+            probe = np.zeros((self.n + 1, max(self.cols) + 1))
+            probe[: self.n, self.cols[0]] = self.state[:, 0]
+            self.reader(probe, self.cols, self.state.copy(), self.half_u, self.clamp_pivot[0], self.clamp_pivot[1])
 
     def _batch_rows(self) -> np.ndarray:
         """Record index of each link in pymunk's body iteration (checked, not assumed)."""
@@ -486,11 +526,15 @@ class PymunkChain(Backend):
         self.t = t_s
 
     def _read_state(self) -> None:
-        """Per-link (x, y, angle, vx, vy, omega) in pymunk units into self.state, clamp to tip."""
+        """Per-link (x, y, angle, vx, vy, omega) in pymunk units into self.state, clamp to tip, pivots closed."""
         self.buf.clear()
         self._pm.batch.get_space_bodies(self.space, self.f_state, self.buf)
         raw = np.frombuffer(self.buf.float_buf(), dtype=np.float64).reshape(self.n + 1, -1)
+        if self.reader is not None:
+            self.reader(raw, self.cols, self.state, self.half_u, self.clamp_pivot[0], self.clamp_pivot[1])
+            return
         self.state[:] = raw[: self.n, self.cols]
+        self._close_pivots()
 
     def _close_pivots(self) -> None:
         """Shift the links so that every pivot closes exactly (positions only; angles kept).
@@ -500,16 +544,16 @@ class PymunkChain(Backend):
         stretch the chain (0.2 % of L at dt = 1 ms, measured).
         """
         s = self.state
-        if self.closer is not None:
-            self.closer(s[:, 0], s[:, 1], s[:, 2], self.half_u, self.clamp_pivot[0], self.clamp_pivot[1])
-            return
         half = np.column_stack([np.cos(s[:, 2]), np.sin(s[:, 2])]) * self.half_u[:, None]
         prev_end = np.vstack([self.clamp_pivot, (s[:, 0:2] + half)[:-1]])
         s[:, 0:2] -= np.cumsum(s[:, 0:2] - half - prev_end, axis=0)
 
     def _correct_velocities(self) -> None:
-        self._read_state()
-        self._close_pivots()
+        self._read_state()  # pivots closed
+        if not self.contacts and self.joints.kernel is not None:
+            self.joints.free_step(self.state, self.vel_out, self.vel_cols)
+            self._pm.batch.set_space_bodies(self.space, self.f_vel, self.out_vel)
+            return
         s = self.state
         vx, vy, omega, impulse = self.joints.correct(s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], s[:, 5],
                                                      self.contacts)
@@ -518,8 +562,7 @@ class PymunkChain(Backend):
         out = self.vel_out[: self.n]
         for col, values in zip(self.vel_cols, (s[:, 0], s[:, 1], vx, vy, omega)):
             out[:, col] = values
-        self.out.set_float_buf(self.vel_out.tobytes())
-        self._pm.batch.set_space_bodies(self.space, self.f_vel, self.out)
+        self._pm.batch.set_space_bodies(self.space, self.f_vel, self.out_vel)
 
     def _apply_loads(self, moment: float) -> None:
         """Weight - buoyancy, quadratic normal drag and the actuator couple (pymunk units) on the links."""
@@ -534,8 +577,7 @@ class PymunkChain(Backend):
         torque[-1] -= moment  # clockwise in pymunk = toward -z
         out = self.loads[: self.n]
         out[:, self.load_cols[0]], out[:, self.load_cols[1]], out[:, self.load_cols[2]] = force[:, 0], force[:, 1], torque
-        self.out.set_float_buf(self.loads.tobytes())
-        self._pm.batch.set_space_bodies(self.space, self.f_load, self.out)
+        self._pm.batch.set_space_bodies(self.space, self.f_load, self.out_load)
 
     def _added_mass_rates(self, vel, omega, angle, normal):
         """The velocity terms of the links' added mass that the joint-space M_a q_dd leaves out,
