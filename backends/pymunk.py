@@ -138,6 +138,48 @@ def _read_closed(raw, cols, state, half, pivot_x, pivot_y):
         y[k] -= shift_y
 
 
+def _fluid_loads(state, links, gauss, scale, loads, load_cols):
+    """Weight - buoyancy, quadratic normal drag (3-point Gauss per link), the added mass' velocity
+    terms and the actuator couple on the tip link, in loop form for numba (same equations as
+    `PymunkChain._drag` and `_added_mass_rates`), written into the batch records `loads`.
+
+    state (n, 6) pymunk units; links (5, n): half length [m], weight x, weight y [force units], added
+    mass [mass units], length [length units]; gauss (2, 3): nodes, weights on [-1, 1]; scale: drag
+    factor [kg/m^2], length [m], time [s], force [N], torque [N*m] of one unit, moment [torque units].
+    """
+    drag_k, unit_l, unit_t, unit_f, unit_tq, moment = scale[0], scale[1], scale[2], scale[3], scale[4], scale[5]
+    n = state.shape[0]
+    sin_sum = cos_sum = 0.0  # sum over j < k of w_j^2 l_j (sin a_j, cos a_j): the convective term in O(n)
+    for k in range(n):
+        angle, vx, vy, w = state[k, 2], state[k, 3], state[k, 4], state[k, 5]
+        sn, cs = np.sin(angle), np.cos(angle)
+        nx, ny = -sn, cs
+        half = links[0, k]
+        vn_centre = vx * nx + vy * ny
+        drag = couple = 0.0
+        for q in range(3):
+            xi = gauss[0, q] * half  # [m] from the centre
+            vn = (vn_centre + w * xi / unit_l) * (unit_l / unit_t)  # [m/s]
+            f = -drag_k * abs(vn) * vn * gauss[1, q] * half  # [N]
+            drag += f
+            couple += f * xi
+        fx, fy = nx * drag / unit_f + links[1, k], ny * drag / unit_f + links[2, k]
+        torque = couple / unit_tq
+        m = links[3, k]
+        if m != 0.0:
+            vt = vx * cs + vy * sn
+            convective = -(sin_sum * cs - cos_sum * sn)  # -sum_j<k sin(a_j - a_k) w_j^2 l_j
+            along_n, along_t = m * (w * vt - convective), m * w * vn_centre
+            fx += along_n * nx + along_t * cs
+            fy += along_n * ny + along_t * sn
+            torque -= m * vt * vn_centre
+        sin_sum += w * w * links[4, k] * sn
+        cos_sum += w * w * links[4, k] * cs
+        if k == n - 1:
+            torque -= moment  # clockwise in pymunk = toward -z
+        loads[k, load_cols[0]], loads[k, load_cols[1]], loads[k, load_cols[2]] = fx, fy, torque
+
+
 def _compiled(function):
     """`function` compiled with numba (cached on disk), or None without numba (numpy paths)."""
     try:
@@ -406,6 +448,10 @@ class PymunkChain(Backend):
         self.weight = np.array([weight[0], weight[2]])[None, :] * self.lengths[:, None] / u.force
         self.drag_k = physics.drag_factor(sc)  # [kg/m^2]
         self.ma_links = physics.added_mass_per_length(sc) * self.lengths / u.M  # pymunk mass units
+        self.fluid_links = np.vstack([self.lengths / 2, self.weight.T, self.ma_links, self.lengths / u.L])
+        self.fluid_scale = np.array([self.drag_k, u.L, u.T, u.force, u.torque, 0.0])  # the last: this step's moment
+        self.gauss = np.array(GAUSS)
+        self.fluid_kernel = _compiled(_fluid_loads)
         self.notes.append("weight minus buoyancy and quadratic normal drag (3-point Gauss per link) as "
                           "per-link forces; added mass normal to the strip, implicit in joint space, "
                           "its velocity terms (convective normal acceleration, gyroscopic, Munk) as forces")
@@ -472,7 +518,10 @@ class PymunkChain(Backend):
         self.clamp_pivot = np.array([self.link / 2 / self.u.L, 0.0])
         self.state = np.zeros((self.n, 6))
         self.state[:, 0] = [b.position.x for b in self.bodies]
-        self.cols, self.vel_cols = np.array(self.cols), np.array(self.vel_cols)  # int arrays: for numba and fancy indexing
+        # int arrays: for numba and fancy indexing
+        self.cols, self.vel_cols, self.load_cols = np.array(self.cols), np.array(self.vel_cols), np.array(self.load_cols)
+        if self.fluid and self.fluid_kernel is not None:  # compile (or load) inside the timed setup
+            self.fluid_kernel(self.state, self.fluid_links, self.gauss, self.fluid_scale, self.loads.copy(), self.load_cols)
         self.reader = _compiled(_read_closed)
         if self.reader is not None:  # compile (or load) inside the timed setup, on a copy of the state
             probe = np.zeros((self.n + 1, max(self.cols) + 1))
@@ -566,6 +615,11 @@ class PymunkChain(Backend):
 
     def _apply_loads(self, moment: float) -> None:
         """Weight - buoyancy, quadratic normal drag and the actuator couple (pymunk units) on the links."""
+        if self.fluid_kernel is not None:
+            self.fluid_scale[5] = moment
+            self.fluid_kernel(self.state, self.fluid_links, self.gauss, self.fluid_scale, self.loads, self.load_cols)
+            self._pm.batch.set_space_bodies(self.space, self.f_load, self.out_load)
+            return
         angle = self.state[:, 2]
         normal = np.column_stack([-np.sin(angle), np.cos(angle)])
         force, torque = self._drag(self.state[:, 3:5], self.state[:, 5], normal)
