@@ -58,6 +58,10 @@ class TaichiMpm(Backend):
                                  "finger thickness", units.NONE, gt=0, le=0.5),
         "damped_degree": Integer(3, "polynomial degree of the curvature rate the bending viscosity "
                                  "acts on (higher modes get MPM's own dissipation only)", ge=0, le=8),
+        "gradient": Choice("bspline", "weight gradient of the stress divergence and of the deformation "
+                           "update: bspline (exact, reproduces the bending field) or mls (Taichi's "
+                           "mpm99 estimate 4 w (x_i - x_p) / dx^2; 10 % soft under a body load)",
+                           ("bspline", "mls")),
         "mass_scale": Quantity(1.0, "factor on the inertia (not the weight) to take longer steps; "
                                "quasi-static scenarios only, 1 = none", units.NONE, ge=1),
         "arch": Choice("cpu", "Taichi backend; cuda falls back to cpu when absent (recorded in notes)",
@@ -281,6 +285,7 @@ class TaichiMpm(Backend):
         share = self.n_particles / (2 * (os.cpu_count() or 1))
         chunk = 2 ** max(6, int(math.floor(math.log2(share)))) if share >= 64 else 64  # power of two
         gpu = self.arch == "cuda"
+        mls = self.settings["gradient"] == "mls"
         chunk = 128 if gpu else chunk  # a CUDA block holds at most 1024 threads
 
         @ti.func
@@ -289,6 +294,12 @@ class TaichiMpm(Backend):
             fx = x[p] * inv_dx + origin - ti.cast(base, float)
             w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
             return base, fx, w
+
+        @ti.func
+        def grad(w, fx, i: ti.template(), j: ti.template()):
+            """Gradient [1/m] of node (i, j)'s quadratic B-spline weight at the particle."""
+            dw = [fx - 1.5, -2.0 * (fx - 1.0), fx - 0.5]
+            return inv_dx * ti.Vector([dw[i][0] * w[j][1], w[i][0] * dw[j][1]])
 
         @ti.func
         def kirchhoff(p, moment):
@@ -314,12 +325,17 @@ class TaichiMpm(Backend):
             M = p_mass * ti.Matrix.identity(float, 2)
             if ti.static(fluid):
                 M += added_mass(k)
-            affine = stress_k * kirchhoff(p, bin_moment[k]) + M @ C[p]
+            tau = kirchhoff(p, bin_moment[k])
+            affine = M @ C[p]
+            if ti.static(mls):
+                affine += stress_k * tau
             mom = M @ v[p] + dt * bin_f[k]
             for i, j in ti.static(ti.ndrange(3, 3)):
                 off = ti.Vector([i, j])
                 wt = w[i][0] * w[j][1]
                 val = wt * (mom + affine @ ((off - fx) * dx))
+                if ti.static(not mls):
+                    val -= dt * p_vol * tau @ grad(w, fx, i, j)
                 add(grid, base + off, ti.Vector([val[0], val[1], wt * p_mass]), shared)
                 if ti.static(fluid):
                     Ma = added_mass(k)
@@ -421,6 +437,7 @@ class TaichiMpm(Backend):
                 base, fx, w = stencil(p)
                 new_v = ti.Vector.zero(float, 2)
                 new_C = ti.Matrix.zero(float, 2, 2)
+                grad_v = ti.Matrix.zero(float, 2, 2)
                 for i, j in ti.static(ti.ndrange(3, 3)):
                     off = ti.Vector([i, j])
                     wt = w[i][0] * w[j][1]
@@ -428,8 +445,12 @@ class TaichiMpm(Backend):
                     g_v = ti.Vector([g[0], g[1]])
                     new_v += wt * g_v
                     new_C += 4 * inv_dx * wt * g_v.outer_product(off - fx)
+                    if ti.static(not mls):
+                        grad_v += g_v.outer_product(grad(w, fx, i, j))
+                if ti.static(mls):
+                    grad_v = new_C
                 v[p], C[p] = new_v, new_C
-                F[p] = (ti.Matrix.identity(float, 2) + dt * new_C) @ F[p]
+                F[p] = (ti.Matrix.identity(float, 2) + dt * grad_v) @ F[p]
                 x[p] += dt * new_v
                 xp = x[p]
                 if not (inside < xp[0] < -inside and inside < xp[1] < -inside):  # also catches NaN
