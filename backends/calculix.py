@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench import abaqus, model, units
-from trhbench.backends.base import Backend, Observation
+from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.fields import Choice, Integer, Quantity
 from trhbench.torque import ModelRangeError
 
@@ -32,6 +32,8 @@ class CalculixSolid(Backend):
     requires = ()  # an executable, not a Python package: see missing()
     quasi_static, models_drag, models_added_mass = True, False, False  # static steps: no inertia
     models_buoyancy = models_obstacles = models_friction = models_out_of_plane_gravity = True
+    models_square_tip = True  # finger.tip: the solid's own end face, or a rigid half-cylinder cap
+    why_not = {"models_contact_thickness": "the solid's own surface is its contact surface"}
     reports_contact_force = True
     settings_schema = {
         "element": Choice("C3D8I", "hex element: C3D8I (incompatible modes) or C3D20R", abaqus.ELEMENTS),
@@ -44,10 +46,6 @@ class CalculixSolid(Backend):
         "theta_tolerance": Quantity(1e-3, "the secant on the tip rotation stops when L |M_fem - M_act| "
                                     "/ EI is below this [rad]", units.NONE, gt=0),
         "max_iterations": Integer(10, "most ccx runs of the secant on the tip rotation", ge=1),
-        "tip": Choice("square", "contact shape of the tip: square (the solid's own end face; "
-                      "surface-to-surface contact) or rounded (a rigid half-cylinder of radius h/2, the "
-                      "benchmark's contact rod; node-to-surface contact; less robust, see the doc)",
-                      abaqus.TIPS),
         "contact_stiffness": Quantity(20.0, "contact penalty slope as a multiple of E / element size",
                                       units.NONE, gt=0),
         "initial_increment": Quantity(0.25, "first increment as a fraction of each step", units.NONE,
@@ -73,6 +71,10 @@ class CalculixSolid(Backend):
     def build(self) -> None:
         if self.missing():
             raise RuntimeError("CalculiX is not installed: " + "; ".join(self.missing()))
+        if abaqus.several_node_to_surface_pairs(self.scenario):
+            raise Unsupported("a rounded tip against boxes of different friction: its node-to-surface contact "
+                              "would need one pair per coefficient, and ccx 2.20 aborts with two such pairs "
+                              "(realloc(): invalid next size); boxes of one friction share one pair")
         s, f = self.settings, self.scenario.finger
         self.mesh = abaqus.finger_mesh(f, s["elements_length"], s["elements_width"],
                                        s["elements_thickness"], s["element"])
@@ -108,7 +110,7 @@ class CalculixSolid(Backend):
         if sc.obstacles:
             notes.append("contact: penalty contact with fixed boxes; " + (
                 "the tip carries a rigid half-cylinder of radius thickness/2 (node-to-surface), the rod's "
-                "rounded end" if s["tip"] == "rounded" else "square tip face (surface-to-surface), not "
+                "rounded end" if sc.finger.tip == "rounded" else "square tip face (surface-to-surface), not "
                 "the rod's rounded end"))
         return notes
 

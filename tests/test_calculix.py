@@ -1,6 +1,7 @@
 """CalculiX backend against independent values: the plate bounds of a solid with nu > 0, and the
 exported decks. The arc (nu = 0), the propped cantilever and an unshipped spec are in
 test_physics_contract.py."""
+import dataclasses
 import shutil
 import tomllib
 
@@ -58,8 +59,12 @@ def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
                                           elements_length=10, elements_thickness=2), file_format="abaqus")
     assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, 1]  # finger, then the fixed cube
     assert np.allclose(grasp.points[grasp.cells[1].data[0]].min(axis=0), [0.025, -0.02, -0.11])
-    rounded = meshio.read(abaqus.write_deck(spec.load(spec.resolve("grasp_cube")), tmp_path / "round.inp",
-                                            elements_length=10, elements_thickness=2, tip="rounded"),
+    square = dataclasses.replace(grasp_sc := spec.load(spec.resolve("grasp_cube")),
+                                 finger=dataclasses.replace(grasp_sc.finger, tip="square"))
+    assert len(meshio.read(abaqus.write_deck(square, tmp_path / "square.inp", elements_length=10, elements_thickness=2),
+                           file_format="abaqus").point_sets["TIP"]) == 3 * 3  # the tip face's nodes only
+    rounded = meshio.read(abaqus.write_deck(grasp_sc, tmp_path / "round.inp",
+                                            elements_length=10, elements_thickness=2),
                           file_format="abaqus")
     cap = rounded.points[rounded.point_sets["TIP"]] - [sc.finger.length, 0, 0]
     assert len(cap) == 3 * 3 + 3 * 15  # the tip face's nodes and 15 cap nodes per y station

@@ -269,3 +269,76 @@ def test_a_tip_that_must_slide_has_the_coulomb_force_throughout():
     c, sol = next((c, s) for c, s in sols.items() if c * (s.sol(1.0)[3] - landing(sc)[1]) < 0)
     assert shape.tip_angle == pytest.approx(sol.sol(1.0)[0], rel=1e-3)
     assert shape.contact_force[[0, 2]] == pytest.approx(on_obstacle(sc, (sol.p[0], c * sol.p[0])), rel=1e-3)
+
+
+# ----------------------------------------------------------------------------- contact geometry (finger.tip, contact_thickness)
+
+def geometry_scenario(tip="rounded", contact_thickness=None, moment="25 mN*m"):
+    """A moment ramped over 1 s curls the finger past 90 deg onto a box's top face (gravity off)."""
+    finger = {"tip": tip} | ({"contact_thickness": contact_thickness} if contact_thickness else {})
+    return spec.from_dict({"id": "geometry-v1", "finger": finger,
+                           "actuator": {"model": "constant_moment", "moment": {"times": [0.0, 1.0], "values": ["0 N*m", moment]}},
+                           "environment": {"gravity": [0, 0, 0]},
+                           "obstacles": [{"size": ["85 mm", "40 mm", "40 mm"], "position": ["22.5 mm", "0 mm", "-88 mm"]}],
+                           "simulation": {"duration": "1 s", "output_interval": "0.5 s"}})
+
+
+def square_tip_bvp(scenario):
+    """Independent solution of a square tip pressed on a box's top face by its corner (frictionless,
+    gravity off, constant M), by solve_bvp: EI theta' = M - P (x_c - x), x' = cos theta, z' = -sin theta,
+    the lower corner (x, z)(L) + r (sin theta_L, cos theta_L) on the face, P (up, on the finger) and
+    x_c unknown. Returns (tip angle [rad], P [N])."""
+    f, top = scenario.finger, scenario.obstacles[0].position[2] + scenario.obstacles[0].size[2] / 2
+    L, EI, r = f.length, f.bending_stiffness, f.collision_radius
+    M = model.Actuation(scenario).moment(scenario.simulation.duration, 0.0)
+
+    def rhs(s, y, p):
+        force, xc = p
+        return np.vstack([(M - force * (xc - y[1])) / EI, np.cos(y[0]), -np.sin(y[0])])
+
+    def bc(ya, yb, p):
+        force, xc = p
+        return np.array([ya[0], ya[1], ya[2], yb[2] + r * math.cos(yb[0]) - top, xc - yb[1] - r * math.sin(yb[0])])
+
+    s = np.linspace(0, L, 201)
+    k = 2.0 / L  # rough arc of tip angle 2 rad
+    y0 = np.vstack([k * s, np.sin(k * s) / k, -(1 - np.cos(k * s)) / k])
+    sol = solve_bvp(rhs, bc, s, y0, p=[0.1, np.sin(2.0) / k], tol=1e-10, max_nodes=100000)
+    assert sol.success, sol.message
+    return sol.sol(L)[0], sol.p[0]
+
+
+def test_square_tip_matches_its_corner_contact_bvp():
+    sc = geometry_scenario(tip="square")
+    shape = contact.equilibrium(sc, 1.0)
+    theta, force = square_tip_bvp(sc)
+    assert "corner of the square tip on top face" in shape.contact
+    assert shape.tip_angle == pytest.approx(theta, abs=1e-4)  # rad
+    assert shape.contact_force[2] == pytest.approx(-force, rel=1e-3)  # the finger pushes the box down
+    assert abs(shape.contact_force[0]) < 1e-9 * force  # frictionless face: no tangential part
+
+
+def test_square_and_rounded_tips_differ_by_the_end_cap():
+    # the same finger lands with its corner instead of its cap: the two are different physics
+    rounded, square = (contact.equilibrium(geometry_scenario(tip=t), 1.0) for t in ("rounded", "square"))
+    assert abs(math.degrees(square.tip_angle - rounded.tip_angle)) > 0.5
+    assert not math.isclose(np.linalg.norm(square.contact_force), np.linalg.norm(rounded.contact_force), rel_tol=0.05)
+
+
+def test_contact_thickness_sets_the_contact_radius():
+    # the general solver and the solve_bvp tip-on-face model are independent; both must take h_c / 2
+    sc = geometry_scenario(contact_thickness="10 mm")
+    exact, general = model.equilibrium(sc, 1.0), contact.equilibrium(sc, 1.0)
+    assert exact.contact.startswith("tip on top face")
+    assert general.tip_angle == pytest.approx(exact.tip_angle, rel=1e-3)
+    assert np.linalg.norm(general.contact_force) == pytest.approx(np.linalg.norm(exact.contact_force), rel=1e-3)
+    top = sc.obstacles[0].position[2] + sc.obstacles[0].size[2] / 2
+    assert exact.z[-1] == pytest.approx(top + 0.005, abs=1e-6)  # the tip's centre h_c / 2 above the face
+
+
+def test_square_tip_with_friction_is_out_of_the_references_range():
+    raw = tomllib.loads("""id = "sq-v1"\n[finger]\ntip = "square"\n[actuator]\nmodel = "constant_moment"\nmoment = { times = [0, 1], values = ["0 N*m", "25 mN*m"] }
+[environment]\ngravity = [0, 0, 0]\n[[obstacles]]\nsize = ["85 mm", "40 mm", "40 mm"]\nposition = ["22.5 mm", "0 mm", "-88 mm"]
+friction = 0.5\n[simulation]\nduration = "1 s"\noutput_interval = "0.5 s"\n""")
+    with pytest.raises(model.ModelRangeError, match="square tip's corner"):
+        contact.equilibrium(spec.from_dict(raw), 1.0)

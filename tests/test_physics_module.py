@@ -142,6 +142,18 @@ def test_quasi_static_backends_do_not_need_drag_or_added_mass():
     assert "fluid drag and added mass" in unsupported_reason(registry.load_class("pybullet_fem"), water)
 
 
+def test_contact_geometry_is_refused_by_a_backend_that_was_not_taught_it():
+    box = '[[obstacles]]\nsize = [0.02, 0.04, 0.02]\nposition = [0.05, 0, -0.05]\n'
+    square = make('[finger]\ntip = "square"\n' + ACT + box)
+    thick = make('[finger]\ncontact_thickness = "8 mm"\n' + ACT + box)
+    assert "a square tip (finger.tip)" in unsupported_reason(_Planar, square)  # the base's default: False
+    assert "contact thickness other than" in unsupported_reason(_Planar, thick)
+    assert unsupported_reason(_Planar, make('[finger]\ntip = "square"\n' + ACT)) is None  # nothing to touch
+    assert unsupported_reason(registry.load_class("calculix"), square) is None
+    assert "own surface" in unsupported_reason(registry.load_class("calculix"), thick)
+    assert unsupported_reason(registry.load_class("analytic"), thick) is None
+
+
 def test_every_engine_backend_declares_every_capability():
     names = [n for n in registry.BUILTIN if n not in ("analytic", "lagrangian")]  # analytic.py: its owner's
     classes = {n: registry.load_class(n) for n in names}

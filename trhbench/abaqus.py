@@ -20,12 +20,11 @@ from trhbench import model
 from trhbench.spec import Scenario
 
 ELEMENTS = ("C3D8I", "C3D20R")
-TIPS = ("square", "rounded")
 MATERIALS = ("linear", "neo_hooke")
 DIALECTS = ("calculix", "abaqus")
 DEFAULTS = {"element": "C3D8I", "elements_length": 40, "elements_width": 2, "elements_thickness": 4,
             "material": "linear", "solve_times": 5, "contact_stiffness": 20.0,
-            "initial_increment": 0.25, "dialect": "abaqus", "control": "moment", "tip": "square"}
+            "initial_increment": 0.25, "dialect": "abaqus", "control": "moment"}
 # C3D20 corner order (xi, eta, zeta) then the midside nodes of edges 1-2, 2-3, 3-4, 4-1, 5-6, ...
 _CORNERS = ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1))
 _EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
@@ -203,7 +202,23 @@ def _obstacle_model(scenario: Scenario, mesh: FingerMesh, first_node: int) -> li
         lines += _nset(f"OBST{i + 1}", nodes)
         lines += [f"*SOLID SECTION, ELSET=OBSTE{i + 1}, MATERIAL=TPU"]
         lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT"] + [f"{eid}, {s}" for s in _FACES]
+    if _merged_pair(scenario, {}):
+        lines += ["*SURFACE, NAME=OBSTSALL, TYPE=ELEMENT"]
+        lines += [f"{n_elem + 1 + i}, {s}" for i in range(len(scenario.obstacles)) for s in _FACES]
     return lines
+
+
+def _merged_pair(scenario: Scenario, settings: dict) -> bool:
+    """Whether the rounded tip's node-to-surface contact is one pair against all the boxes at once:
+    ccx 2.20 aborts (realloc(): invalid next size) with two node-to-surface pairs, and one pair
+    against a merged master surface is the same contact where every box has the same friction."""
+    obstacles = scenario.obstacles
+    return _rounded(scenario, settings) and len(obstacles) > 1 and len({ob.friction for ob in obstacles}) == 1
+
+
+def several_node_to_surface_pairs(scenario: Scenario) -> bool:
+    """True where the deck needs node-to-surface pairs with different friction (ccx 2.20 aborts on it)."""
+    return _rounded(scenario, {}) and len({ob.friction for ob in scenario.obstacles}) > 1
 
 
 def _rigid_tip(ids: "DeckIds", dialect: str) -> list[str]:
@@ -238,7 +253,8 @@ def _tip_load(ids: "DeckIds", value: float, control: str, dialect: str) -> list[
 
 
 def _rounded(scenario: Scenario, settings: dict) -> bool:
-    return bool(scenario.obstacles) and settings.get("tip", "square") == "rounded"
+    """The spec's finger.tip: a rounded tip carries the rigid half-cylinder cap (only where it can touch)."""
+    return bool(scenario.obstacles) and scenario.finger.tip == "rounded"
 
 
 def tip_cap(mesh: FingerMesh, finger, segments: int = 16) -> np.ndarray:
@@ -276,8 +292,10 @@ def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds
     size = min(scenario.finger.length / nx, scenario.finger.width / ny, scenario.finger.thickness / nz)
     slope = settings["contact_stiffness"] * scenario.finger.youngs_modulus / size  # penalty slope
     lines, kind = _slave_surface(mesh, ids, _rounded(scenario, settings))
-    for i, ob in enumerate(scenario.obstacles):
-        lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE={kind}", f"FINGERS, OBSTS{i + 1}",
+    pairs = [(scenario.obstacles[0], "OBSTSALL")] if _merged_pair(scenario, settings) else \
+        [(ob, f"OBSTS{i + 1}") for i, ob in enumerate(scenario.obstacles)]
+    for i, (ob, master) in enumerate(pairs):
+        lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE={kind}", f"FINGERS, {master}",
                   f"*SURFACE INTERACTION, NAME=SI{i + 1}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR",
                   f"{slope:.6g}"]
         if ob.friction > 0:

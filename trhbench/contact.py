@@ -133,7 +133,10 @@ class DiscreteRod:
         w = physics.net_weight_per_length(scenario)
         self.q = np.array([w[0], -w[2]]) * self.L**3 / self.EI  # scaled (u, v) load per length
         self.lever = 1.0 - (np.arange(self.n) + 0.5) * self.ds  # length beyond each midpoint
-        self.radius = f.thickness / 2 / self.L
+        self.radius = f.collision_radius / self.L
+        self.square = f.tip == "square"  # the end is a flat face with two corners, not a half-cylinder
+        if self.square and n_segments < 2:
+            raise ModelRangeError("a square tip needs at least 2 segments")
         boxes = physics.in_plane_boxes(scenario)
         self.boxes = [(b.x_lo / self.L, b.x_hi / self.L, -b.z_hi / self.L, -b.z_lo / self.L, b.index) for b in boxes]
         self.friction = [b.friction for b in boxes]
@@ -178,7 +181,46 @@ class DiscreteRod:
         its Hessian as a diagonal plus symmetric rank-one terms [(coefficient, vector)]."""
         if c[0] == "node":
             return self._node_gap(c, frame)
+        if c[0] == "corner":
+            return self._corner_gap(c, frame)
         return self._edge_gap(c, frame)
+
+    def corner_point(self, side, frame):
+        """The square tip's corner on `side` (+1: toward +nu) in (u, v), with the end face's tangent and
+        normal and the weights w of its angle psi = 1.5 phi_N - 0.5 phi_(N-1) on phi: the tangent angle
+        at s = L extrapolated from the last two midpoints (second order)."""
+        t, nu, nodes, _ = frame
+        half = 0.5 * np.arctan2(t[-2, 0] * t[-1, 1] - t[-2, 1] * t[-1, 0], t[-2] @ t[-1])  # (phi_N - phi_N-1) / 2
+        c, s = np.cos(half), np.sin(half)
+        t_psi = np.array([c * t[-1, 0] - s * t[-1, 1], s * t[-1, 0] + c * t[-1, 1]])
+        nu_psi = np.array([-t_psi[1], t_psi[0]])
+        w = np.zeros(self.n)
+        w[-1], w[-2] = 1.5, -0.5
+        return nodes[-1] + side * self.radius * nu_psi, t_psi, nu_psi, w
+
+    def _corner_gap(self, c, frame):
+        # corner p = node_N + side r nu(psi): node_N moves by ds nu_j per unit phi_j, psi by w
+        t, nu, nodes, _ = frame
+        side = c[4]
+        p, t_psi, nu_psi, w = self.corner_point(side, frame)
+        dist, n, Hd = _point_box(p, self.boxes[c[2]])
+        arm = -side * self.radius * t_psi  # dp / dpsi
+        grad = self.ds * (nu @ n) + (arm @ n) * w
+        diag = -self.ds * (t @ n)
+        terms = [(-side * self.radius * (nu_psi @ n), w)]  # d2p / dpsi2 = -side r nu(psi)
+        if np.any(Hd):  # nearest feature a box corner: Hd = perp perp^T / dist
+            perp = np.array([-n[1], n[0]])
+            terms.append((1.0 / dist, self.ds * (nu @ perp) + (arm @ perp) * w))
+        return dist, grad, diag, terms
+
+    def tip_couple(self, state, frame) -> float:
+        """Scaled couple about the tip node of the square tip's corner forces (0 for a rounded tip)."""
+        out = 0.0
+        for c, lam in state.active.items():
+            if c[0] == "corner":
+                p, t_psi, _, _ = self.corner_point(c[4], frame)
+                out += lam * (-c[4] * self.radius * t_psi) @ _point_box(p, self.boxes[c[2]])[1]
+        return out
 
     def _node_gap(self, c, frame):
         # node k moves by ds nu_j per unit phi_j for j < k
@@ -252,8 +294,10 @@ class DiscreteRod:
         t, nu, nodes, kappa = frame
         out = []
         for b, box in enumerate(self.boxes):
-            gaps = _points_box(nodes[1:], box) - self.radius
-            out += [(gaps[k - 1], ("node", k, b, 0, 0.0)) for k in _zone_minima(gaps)]
+            gaps = _points_box(nodes[1:self.n if self.square else None], box) - self.radius
+            out += [(gaps[k - 1], ("node", k, b, 0, 0.0)) for k in _zone_minima(gaps) if not self.beyond_end(k, b, frame)]
+            if self.square:
+                out += self._corner_violations(b, box, frame)
             for ci, corner in enumerate(_corners(box)):
                 e = corner - nodes[:-1]
                 a, xi = np.sum(nu * e, axis=1), np.sum(t * e, axis=1) / self.ds
@@ -262,6 +306,29 @@ class DiscreteRod:
                 gaps = np.where((xi > 0) & (xi < 1), gap, np.inf)
                 out += [(gaps[k - 1], ("edge", k, b, ci, float(np.sign(a[k - 1])))) for k in _zone_minima(gaps)]
         return sorted(out, key=lambda o: o[0])
+
+    def beyond_end(self, k, b, frame) -> bool:
+        """True where node k's contact point with box b (the node's disk, radius r) lies past the
+        square tip's end face: there the finger's surface is the end, and its corner holds the contact."""
+        if not self.square or (self.n - k) * self.ds >= self.radius:
+            return False
+        nodes = frame[2]
+        point = nodes[k] - self.radius * _point_box(nodes[k], self.boxes[b])[1]
+        return float(self.corner_point(1.0, frame)[1] @ (point - nodes[-1])) > 0
+
+    def _corner_violations(self, b, box, frame):
+        """The square tip's corners inside box b; a box corner against the end face is out of range."""
+        out = []
+        for side in (1.0, -1.0):
+            gap = _point_box(self.corner_point(side, frame)[0], box)[0]
+            if gap < -FEASIBILITY:
+                out.append((gap, ("corner", self.n, b, 0, side)))
+        _, t_psi, nu_psi, _ = self.corner_point(1.0, frame)
+        for q in _corners(box):
+            along, across = t_psi @ (q - frame[2][-1]), nu_psi @ (q - frame[2][-1])
+            if -self.radius + abs(across) < along < -FEASIBILITY:  # nearer the end face than the sides
+                raise ModelRangeError("a box edge against the square tip's end face is not modelled by the reference")
+        return out
 
     # ------------------------------------------------------------------------- equilibrium
 
@@ -322,6 +389,8 @@ class DiscreteRod:
         segment midpoint). Without it the error is O(ds^2) with a factor that jumps with where s_c falls
         in its cell, so that refinement does not converge smoothly."""
         out = np.zeros(self.n)
+        if c[0] == "corner":
+            return self._corner_couple_correction(c, frame)
         if c[0] != "edge":
             return out  # node contacts sit at the cell centre: a smooth O(ds^2), like the loads
         xi = self.foot(c, frame)
@@ -332,6 +401,16 @@ class DiscreteRod:
         out[joint] = -extra * self.K[joint]
         if joint >= 1:
             out[joint - 1] = extra * self.K[joint]
+        return out
+
+    def _corner_couple_correction(self, c, frame):
+        """Moves a corner force's couple about the tip node from the end face's angle weights w onto
+        phi_N alone: the couple acts beyond the last joint, like the actuator's moment, while w only
+        places the corner (the geometry's second order)."""
+        p, t_psi, _, w = self.corner_point(c[4], frame)
+        couple = (-c[4] * self.radius * t_psi) @ _point_box(p, self.boxes[c[2]])[1]
+        out = -couple * w
+        out[-1] += couple
         return out
 
     def newton(self, load, start: State, active, lam0, grips=None):
@@ -374,6 +453,9 @@ class DiscreteRod:
         mu = self.friction[c[2]]
         if mu <= 0:
             return
+        if c[0] == "corner":
+            raise ModelRangeError("friction on a square tip's corner is not modelled by the reference "
+                                  "(it models Coulomb friction at the rounded finger's nodes on a box face)")
         node = self.frame(trial[1])[2][c[1]]
         if c[0] != "node" or np.any(_point_box(node, self.boxes[c[2]])[2]):
             raise ModelRangeError("friction at a box edge or corner is not modelled by the reference "
@@ -422,7 +504,7 @@ class DiscreteRod:
     def _drop_one(self, active, frame) -> bool:
         """Open the contact pulling the most (multiplier < 0), or an edge whose foot left its segment."""
         for c in active:
-            if c[0] == "edge" and not 0.0 <= self.foot(c, frame) <= 1.0:
+            if (c[0] == "edge" and not 0.0 <= self.foot(c, frame) <= 1.0) or (c[0] == "node" and self.beyond_end(c[1], c[2], frame)):
                 del active[c]
                 return True
         worst = min((c for c in active if c[0] != "stick"), key=active.get, default=None)
@@ -529,9 +611,10 @@ class ContactPath:
         rod, st = self.rod, self.state
         frame = rod.frame(st.phi)
         _check_self_contact(rod, frame[2])
-        mu = rod.mu(self.load, st.theta)[0]
+        couple = rod.tip_couple(st, frame)  # bends the tip half-segment with the actuator's moment
+        mu = rod.mu(self.load, st.theta)[0] + couple
         return physics.Shape(np.linspace(0, rod.L, rod.n + 1), frame[2][:, 0] * rod.L, -frame[2][:, 1] * rod.L,
-                           _node_curvature(rod, st.phi, mu) / rod.L, st.theta,
+                           _node_curvature(rod, st.phi, mu) / rod.L, st.theta + rod.ds * couple / 2,
                            self.contact_force(frame), _describe(rod, st, frame))
 
     def contact_force(self, frame) -> np.ndarray:
@@ -565,6 +648,8 @@ def _direction(rod, c, frame):
     t, nu, nodes, kappa = frame
     if c[0] == "node":
         return -_point_box(nodes[c[1]], rod.boxes[c[2]])[1]
+    if c[0] == "corner":
+        return -_point_box(rod.corner_point(c[4], frame)[0], rod.boxes[c[2]])[1]
     j, xi = c[1] - 1, rod.foot(c, frame)
     angle = np.arctan2(nu[j][1], nu[j][0]) + (xi - 0.5) * rod.ds * kappa[j]  # the curve's normal at the foot
     return c[4] * np.array([np.cos(angle), np.sin(angle)])
@@ -590,10 +675,16 @@ def _check_self_contact(rod, nodes):
 def _feature(rod, c, frame):
     if c[0] == "edge":
         return "edge"
-    dist, n, Hd = _point_box(frame[2][c[1]], rod.boxes[c[2]])
+    point = rod.corner_point(c[4], frame)[0] if c[0] == "corner" else frame[2][c[1]]
+    dist, n, Hd = _point_box(point, rod.boxes[c[2]])
+    if c[0] == "corner":
+        return "corner of the square tip on " + ("an edge" if np.any(Hd) else _FACES[tuple(n.astype(int))])
     if np.any(Hd):
         return "edge"
-    return {(0, -1): "top face", (0, 1): "bottom face", (-1, 0): "-x face", (1, 0): "+x face"}[tuple(n.astype(int))]
+    return _FACES[tuple(n.astype(int))]
+
+
+_FACES = {(0, -1): "top face", (0, 1): "bottom face", (-1, 0): "-x face", (1, 0): "+x face"}
 
 
 def _describe(rod, state, frame) -> str:

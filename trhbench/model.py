@@ -148,7 +148,8 @@ class QuasiStatic:
     solve_bvp. Once the finger meets an obstacle any other way (body, edge, several contacts), the
     path is replayed from its first step by the general contact reference (`trhbench.contact`, a
     discretised elastica with unilateral contacts), which then carries it on. With friction on any
-    obstacle the general reference (Coulomb contact along the load path) is used from the start.
+    obstacle, or a square tip, the general reference (Coulomb contact along the load path) is used from
+    the start.
     """
 
     def __init__(self, scenario: Scenario):
@@ -157,8 +158,9 @@ class QuasiStatic:
         self.solves = 0
         self.times: list[float] = []
         self.general = None  # trhbench.contact.ContactPath once the tip-on-face model no longer holds
-        if any(b.friction > 0 for b in physics.in_plane_boxes(scenario)):
-            self.general = contact.ContactPath(scenario)  # the tip-on-face model is frictionless
+        boxes = physics.in_plane_boxes(scenario)
+        if any(b.friction > 0 for b in boxes) or (boxes and scenario.finger.tip == "square"):
+            self.general = contact.ContactPath(scenario)  # the tip-on-face model is frictionless and rounded
 
     def step(self, t: float) -> Shape:
         if self.general is None:
@@ -250,7 +252,7 @@ def _box_distance(box, x, z):
 
 def _penetration(scenario: Scenario, shape: Shape, skip_tip=False):
     """Index of the first obstacle the rounded finger penetrates (tolerance 1 um), else None."""
-    radius = scenario.finger.thickness / 2
+    radius = scenario.finger.collision_radius
     keep = slice(None, -5) if skip_tip else slice(None)
     for box in _boxes(scenario):
         if np.any(_box_distance(box, shape.x[keep], shape.z[keep]) < radius - 1e-6):
@@ -260,7 +262,7 @@ def _penetration(scenario: Scenario, shape: Shape, skip_tip=False):
 
 def _candidate_faces(scenario: Scenario, free: Shape):
     """Faces (outward normal in (u, v), offset, label) behind which the free tip lies, nearest first."""
-    radius = scenario.finger.thickness / 2
+    radius = scenario.finger.collision_radius
     out = []
     for x0, x1, z0, z1, i in _boxes(scenario):
         faces = [((0.0, -1.0), z1 + radius, f"tip on top face of obstacle {i}", -free.z[-1] + (z1 + radius)),
