@@ -400,6 +400,11 @@ class MujocoChain(_Mujoco):
         half = self.lengths[:, None] / 2
         self.gauss_s, self.gauss_w = half * (1 + GAUSS[0]), half * GAUSS[1]  # from each joint [m], weights [m]
         self.drag_k = physics.drag_factor(self.scenario)  # [kg/m^2]
+        # per link: length [m], added mass [kg], and per Gauss point its distance from the joint [m],
+        # drag per |v_n| v_n [kg/m] and distance from the link centre [m], as floats for fluid_loads
+        self.links = [(ln, a, [(g, -self.drag_k * gw, g - ln / 2) for g, gw in zip(gs, gws)])
+                      for ln, a, gs, gws in zip(self.lengths.tolist(), self.added.tolist(),
+                                                self.gauss_s.tolist(), self.gauss_w.tolist())]
 
     def stable_timestep(self) -> None:
         """Halve dt until every joint mode is stable: implicitfast integrates the joint damping
@@ -439,12 +444,15 @@ class MujocoChain(_Mujoco):
         self.theta = theta = math.fsum(self.qpos.tolist())
         self.qfrc.fill(self.act.moment(t, theta))
         if self.fluid:
-            self.added_mass_correction()
             self.fluid_loads()
 
     def fluid_loads(self) -> None:
-        """Add the drag and the added mass' gyroscopic terms to the link loads, from the current joint
-        state: force at each link centre and torque about it [N, N*m], world frame.
+        """Write the link loads of the water: the lagged added-mass correction, the drag and the added
+        mass' gyroscopic terms, as a force at each link centre and a torque about it [N, N*m], world frame.
+
+        Correction: m_a ln (a.t) t, since added mass acts on the normal only; a.t from the
+        accelerometers of the last step (local x reads (a - g).t) and t from that step's link frames;
+        the chain is planar, so a - (a.n) n = (a.t) t.
 
         Planar chain: link k turns by phi_k = q_0 + ... + q_k about +y, tangent t = (cos, -sin) and
         normal n = dt/dphi = (-sin, -cos) in (x, z); a point s along the link from its joint moves
@@ -454,29 +462,33 @@ class MujocoChain(_Mujoco):
         give its -m_a (a.n) n; since dn/dt = -w t, the rest is m_a w (v_t n + v_n t) per length,
         integrated over the link: m_a l w (v_t n + v_nc t) at the centre (v_nc the centre's normal
         velocity) and the couple -m_a l v_t v_nc.
-        """
-        phi, w = np.cumsum(self.qpos), np.cumsum(self.qvel)
-        c, s = np.cos(phi), np.sin(phi)
-        step = self.lengths * w * -s, self.lengths * w * -c  # joint-to-joint velocity increments (x, z)
-        vx, vz = np.cumsum(step[0]) - step[0], np.cumsum(step[1]) - step[1]  # joint velocities V_k
-        vn = (-s * vx - c * vz)[:, None] + w[:, None] * self.gauss_s
-        f = -self.drag_k * np.abs(vn) * vn * self.gauss_w  # (n, 3) [N] along n
-        vt, vnc = c * vx - s * vz, vn[:, 1]  # the middle Gauss point is the link centre
-        gyro = self.added * w
-        fn, ft = f.sum(axis=1) + gyro * vt, gyro * vnc
-        self.xfrc[:, 0] += ft * c - fn * s
-        self.xfrc[:, 2] -= ft * s + fn * c
-        self.xtrq[:, 1] = (f * (self.gauss_s - self.lengths[:, None] / 2)).sum(axis=1) - self.added * vt * vnc
 
-    def added_mass_correction(self) -> None:
-        """Lagged force m_a ln (a.t) t at each link centre: added mass acts on the normal only.
-
-        a.t from the accelerometers of the last step (local x reads (a - g).t); the chain is planar,
-        so a - (a.n) n = (a.t) t.
+        Plain floats in one loop: for the chain's few links this costs half what NumPy's per-call
+        overhead does (docs/backends/mujoco.md), and it grows with the links as mj_step does.
         """
-        t = self.tangent
-        c = self.added * (self.acc[:, 0] + t @ self.gravity)
-        np.multiply(t, c[:, None], out=self.xfrc)
+        q, qd = self.qpos.tolist(), self.qvel.tolist()
+        frames, acc, (gx, gy, gz) = self.tangent.tolist(), self.acc[:, 0].tolist(), self.gravity.tolist()
+        phi = w = vx = vz = 0.0  # running link angle, spin and joint velocity V_k (x, z)
+        force, torque = [], []
+        for k, (ln, a, points) in enumerate(self.links):
+            phi, w = phi + q[k], w + qd[k]
+            c, s = math.cos(phi), math.sin(phi)
+            vn0, vt = -s * vx - c * vz, c * vx - s * vz  # V_k on the link's normal and tangent
+            drag = couple = 0.0
+            for gs, kw, arm in points:
+                vn = vn0 + w * gs
+                f = kw * abs(vn) * vn  # [N] along n
+                drag, couple = drag + f, couple + f * arm
+            vnc = vn0 + w * points[1][0]  # the middle Gauss point is the link centre
+            g = a * w
+            ft, fn = g * vnc, drag + g * vt
+            tx, ty, tz = frames[k]
+            lag = a * (acc[k] + tx * gx + ty * gy + tz * gz)
+            force.append((lag * tx + (ft * c - fn * s), lag * ty, lag * tz - (ft * s + fn * c)))
+            torque.append(couple - a * vt * vnc)
+            vx, vz = vx - ln * w * s, vz - ln * w * c
+        self.xfrc[:] = force
+        self.xtrq[:, 1] = torque
 
     def observe(self) -> Observation:
         """Centreline at the cell boundaries s = k l: the clamp, the link midpoints and the tip.

@@ -114,3 +114,27 @@ def test_buoyancy_shrinks_the_static_sag(name, settings):
     sags = [run(name, scenario(SAG.format(rho=rho)), settings)[0]["z_m"][-1] for rho in (0.5, 575.0)]
     assert sags[0] < 0
     assert sags[1] / sags[0] == pytest.approx(0.5, rel=0.03)
+
+
+def test_chain_water_loads_of_a_straight_chain_spinning_about_its_first_joint():
+    """Straight chain, only the first joint turning at w: every point at u from that joint moves
+    normally at w u, so the drag totals -k w|w| U^3 / 3 on the normal and the added mass' m_a w v_n t
+    totals m_a w^2 U^2 / 2 on the tangent, U = L - l/2 the length past the joint (Gauss exact)."""
+    from trhbench import physics
+    from trhbench.simulate import Session
+
+    with Session("underwater_drag", "mujoco_chain", {"n_links": 8}) as run:
+        run.build()
+        b, mj = run.backend, run.backend.mj
+        w = 3.0  # [rad/s]
+        b.data.qpos[:], b.data.qvel[:] = 0.0, 0.0
+        b.data.qvel[0] = w
+        mj.mj_forward(b.model, b.data)
+        b.data.sensordata[:] = 0.0  # no acceleration: the lagged correction is zero (t.g = 0 here)
+        b.fluid_loads()
+        sc = b.scenario
+        u = sc.finger.length - sc.finger.length / 8 / 2
+        k, m_a = physics.drag_factor(sc), physics.added_mass_per_length(sc)
+        # normal n = (-sin, -cos) = -z and tangent t = +x at phi = 0
+        assert b.data.xfrc_applied[:, 2].sum() == pytest.approx(k * w * abs(w) * u**3 / 3, rel=1e-12)
+        assert b.data.xfrc_applied[:, 0].sum() == pytest.approx(m_a * w**2 * u**2 / 2, rel=1e-12)
