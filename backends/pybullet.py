@@ -69,6 +69,33 @@ def _add_boxes(p, cid, scenario, mass: float = 0.0) -> list[int]:
     return ids
 
 
+def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau):
+    """`PybulletChain._torques` without fluid loads or held contacts, in loop form for numba: the
+    joint torques tau (n,) [N*m] written in place, from angles q, rates v, the actuator moment [N*m],
+    the weight's lever forces (complex, n), the joint-space mass matrix and the implicit step's inverse."""
+    n = q.size
+    phi = np.cumsum(q)
+    load = np.empty(n)
+    acc = 0.0
+    for i in range(n - 1, -1, -1):  # tau_i = sum_{j >= i} -Im(conj(e_j) F_j), conj(e_j) = exp(i phi_j)
+        f = weight_lever[i]
+        acc += -(np.sin(phi[i]) * f.real + np.cos(phi[i]) * f.imag)
+        load[i] = moment + acc
+    rhs = joint_mass @ v + dt * (load - k * q)
+    v_end = lhs_inv @ rhs
+    for i in range(n):
+        tau[i] = load[i] - k * (q[i] + dt * v_end[i]) - c * v_end[i]
+
+
+def _compiled(function):
+    """`function` compiled with numba (cached on disk), or None without numba (numpy paths)."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba.njit(cache=True)(function)
+
+
 class ChainKinematics:
     """Planar kinematics of the midpoint-jointed chain; points of the x–z plane as complex x + i z.
 
@@ -158,6 +185,11 @@ class PybulletChain(Backend):
         self.q, self.v = np.zeros(n), np.zeros(n)
         self.refresh_squared = self.settings["inertia_refresh"] ** 2
         self._refresh_inertia()
+        self.tau = np.zeros(n)
+        self.air_kernel = None if self.fluid else _compiled(_air_torques)
+        if self.air_kernel is not None:  # compile (or load from the cache) inside the timed setup
+            self.air_kernel(self.q, self.v, 0.0, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint,
+                            self.c_joint, dt, self.tau.copy())
         self.notes.append(f"chain of {n} joints at the link midpoints (first half link clamped), "
                           f"joint stiffness EI/l and damping c/l, l = {self.l * 1e3:.4g} mm, dt = {dt:g} s")
         self.notes.append("spring/damper torques linearly implicit (backward Euler with the joint-space mass "
@@ -251,6 +283,11 @@ class PybulletChain(Backend):
         moved = q - self.q_inertia
         if moved @ moved > self.refresh_squared:
             self._refresh_inertia()
+        if self.air_kernel is not None and not self.contacts:
+            moment = self.actuation.moment(t, float(q.cumsum()[-1]))
+            self.air_kernel(q, v, moment, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint,
+                            self.c_joint, dt, self.tau)
+            return self.tau
         phi = q.cumsum()
         e = np.exp(-1j * phi)
         lever_force = self.weight_lever
