@@ -54,13 +54,15 @@ def suffix_matrix(values: np.ndarray) -> np.ndarray:
     return tail[np.maximum(idx[:, None], idx[None, :])]
 
 
-def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols):
+def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols, contacts, contact_params, impulse):
     """Joint-space solve without contacts in loop form, for numba (same equations as JointSpace).
 
     state (n, 6): x, y, angle, vx, vy, omega of the links (pymunk's velocities in, the corrected ones
     out); links (5, n): mass, half length, rotary inertia, dt c / l, normal added mass (zero without a
     dense fluid); `rotary` (n, n) includes rot_added. qd (n,) holds the last joint rates and gets the
     new ones; out gets x, y, vx, vy, omega in its columns vel_cols (the batch record layout).
+    contacts (m, 7): link, x, y, normal x, y, distance, friction of this step's contact points (m may be
+    0); contact_params: slop, bias, dt; impulse (2,) gets the contact impulse on the obstacles added.
     O(n^2): the sums over links k >= max(i, j) of the lever products are suffix sums of the links'
     moments (m, m x, m y, m r^2), expanded in the joint coordinates.
     """
@@ -109,6 +111,43 @@ def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols):
     lhs += m_a
     for i in range(n):
         lhs[i, i] += damping[i]
+    m_c = contacts.shape[0]
+    if m_c > 0:  # Signorini–Coulomb impulses by projected Gauss–Seidel, as JointSpace._contact and _pgs
+        frictional = False
+        for c in range(m_c):
+            frictional = frictional or contacts[c, 6] > 0
+        rows = 2 * m_c if frictional else m_c
+        g = np.zeros((rows, n))
+        for c in range(m_c):
+            cx, cy, cnx, cny = contacts[c, 1], contacts[c, 2], contacts[c, 3], contacts[c, 4]
+            for j in range(int(contacts[c, 0]) + 1):  # joints that move the contact point
+                ux, uy = -(cy - jy[j]), cx - jx[j]
+                g[c, j] = -(cnx * ux + cny * uy)  # velocity along -n (n: finger -> obstacle)
+                if frictional:
+                    g[m_c + c, j] = -cny * ux + cnx * uy  # along t = (-ny, nx)
+        response = np.linalg.solve(lhs, np.ascontiguousarray(g.T))
+        w, v0 = g @ response, g @ np.linalg.solve(lhs, rhs)
+        slop, bias, dt = contact_params[0], contact_params[1], contact_params[2]
+        lam = np.zeros(rows)
+        for _ in range(40):
+            for i in range(rows):
+                target = max(0.0, -(contacts[i, 5] + slop)) * bias / dt if i < m_c else 0.0
+                acc = 0.0
+                for j in range(rows):
+                    acc += w[i, j] * lam[j]
+                new = lam[i] + (target - v0[i] - acc) / w[i, i]
+                if i < m_c:
+                    lam[i] = max(0.0, new)
+                else:
+                    bound = contacts[i - m_c, 6] * lam[i - m_c]
+                    lam[i] = min(max(new, -bound), bound)
+        for c in range(m_c):
+            impulse[0] += lam[c] * contacts[c, 3]
+            impulse[1] += lam[c] * contacts[c, 4]
+            if frictional:
+                impulse[0] -= lam[m_c + c] * -contacts[c, 4]
+                impulse[1] -= lam[m_c + c] * contacts[c, 3]
+        rhs += g.T @ lam
     qd[:] = np.linalg.solve(lhs, rhs)
     spin = sum_jy = sum_jx = 0.0
     for k in range(n):
@@ -217,11 +256,12 @@ class JointSpace:
         self.kernel = _compiled(_joint_kernel)
         links = np.vstack([mass, self.half, inertia, damping * dt, np.zeros(n) if added is None else added[0]])
         self.kernel_args = (links, self.rotary, np.zeros((n, n)) if added is None else self.rot_added)
+        self.slop, self.bias = slop, bias  # contact overlap allowed; fraction of the rest pushed out per step
+        self.contact_params = np.array([slop, bias, dt])
         if self.kernel is not None:  # compile (or load from the cache) now, inside the timed setup
             state = np.zeros((n, 6))  # the layout the steps pass
             state[:, 0] = np.cumsum(lengths) - lengths / 2
-            self.kernel(state, *self.kernel_args, self.qd, np.zeros((n, 5)), np.arange(5))
-        self.slop, self.bias = slop, bias  # contact overlap allowed; fraction of the rest pushed out per step
+            self.step(state, np.zeros((n, 5)), np.arange(5), np.zeros((0, 7)))
 
     def mass_matrix(self, x, y, angle):
         """Joint-space mass matrix (structure + added mass) (n, n), the Jacobian rows px, py (n, n)
@@ -253,10 +293,13 @@ class JointSpace:
         self.qd = self.posv(lhs, rhs)[1]
         return px @ self.qd, py @ self.qd, np.cumsum(self.qd), impulse
 
-    def free_step(self, state, out, vel_cols) -> None:
-        """`correct` without contacts, compiled: state (n, 6) gets the corrected velocities in place and
-        out (>= n, 5) the batch records (x, y, vx, vy, omega in columns vel_cols)."""
-        self.kernel(state, *self.kernel_args, self.qd, out, vel_cols)
+    def step(self, state, out, vel_cols, contacts) -> np.ndarray:
+        """`correct`, compiled: state (n, 6) gets the corrected velocities in place and out (>= n, 5) the
+        batch records (x, y, vx, vy, omega in columns vel_cols); contacts (m, 7) as `correct` takes them.
+        Returns the contact impulse on the obstacles (2,)."""
+        impulse = np.zeros(2)
+        self.kernel(state, *self.kernel_args, self.qd, out, vel_cols, contacts, self.contact_params, impulse)
+        return impulse
 
     def _contact(self, lhs, rhs, jx, jy, contacts):
         """Signorini–Coulomb contact impulses by projected Gauss–Seidel in joint space.
@@ -288,37 +331,26 @@ class JointSpace:
         return rhs + g.T @ lam, imp
 
 
-def _pgs_kernel(w, v0, target, mu, m_c, sweeps):
-    """Projected Gauss–Seidel sweeps in loop form, for numba (see `_pgs`); mu (m - m_c,) per tangent row."""
-    m = w.shape[0]
-    lam = np.zeros(m)
-    for _ in range(sweeps):
-        for i in range(m):
-            acc = 0.0
-            for j in range(m):
-                acc += w[i, j] * lam[j]
-            new = lam[i] + (target[i] - v0[i] - acc) / w[i, i]
-            if i < m_c:
-                lam[i] = max(0.0, new)
-            else:
-                bound = mu[i - m_c] * lam[i - m_c]
-                lam[i] = min(max(new, -bound), bound)
-    return lam
-
-
-_PGS = []  # the compiled kernel, once (or the plain function without numba)
-
-
 def _pgs(w, v0, target, mu, sweeps: int = 40):
     """Projected Gauss–Seidel on W lambda + v0 >= target: normals >= 0, tangents in the friction cone.
 
     w : (m, m) Delassus matrix; the first m_c rows are normals, then (with `mu`) m_c tangents.
     """
-    if not _PGS:
-        _PGS.append(_compiled(_pgs_kernel) or _pgs_kernel)
-    m_c = w.shape[0] if mu is None else w.shape[0] // 2
-    mu = np.zeros(0) if mu is None else np.ascontiguousarray(mu, dtype=float)
-    return _PGS[0](np.ascontiguousarray(w), np.ascontiguousarray(v0), np.ascontiguousarray(target), mu, m_c, sweeps)
+    m = w.shape[0]
+    m_c = m if mu is None else m // 2
+    lam = [0.0] * m
+    wl, v0l, tl = w.tolist(), v0.tolist(), target.tolist()
+    for _ in range(sweeps):
+        for i in range(m):
+            row = wl[i]
+            resid = tl[i] - v0l[i] - sum(row[j] * lam[j] for j in range(m))
+            new = lam[i] + resid / row[i]
+            if i < m_c:
+                lam[i] = max(0.0, new)
+            else:
+                bound = mu[i - m_c] * lam[i - m_c]
+                lam[i] = min(max(new, -bound), bound)
+    return np.array(lam)
 
 
 class PymunkChain(Backend):
@@ -368,6 +400,7 @@ class PymunkChain(Backend):
         self._check_stability()
         self._batch_setup()
         self.contacts = []  # this step's (link, x, y, nx, ny, distance, friction), pymunk units
+        self.no_contacts = np.zeros((0, 7))
         self.shape_link = {shape: k for k, body in enumerate(self.bodies) for shape in body.shapes}
         self.space.on_collision(FINGER, OBSTACLE, pre_solve=self._pre_solve)
         self.note_adapter_physics("Kelvin–Voigt damping, added mass and contact impulses (a joint-space solve "
@@ -599,8 +632,9 @@ class PymunkChain(Backend):
 
     def _correct_velocities(self) -> None:
         self._read_state()  # pivots closed
-        if not self.contacts and self.joints.kernel is not None:
-            self.joints.free_step(self.state, self.vel_out, self.vel_cols)
+        if self.joints.kernel is not None:
+            contacts = np.array(self.contacts) if self.contacts else self.no_contacts
+            self._impulse += self.joints.step(self.state, self.vel_out, self.vel_cols, contacts)
             self._pm.batch.set_space_bodies(self.space, self.f_vel, self.out_vel)
             return
         s = self.state
