@@ -31,10 +31,11 @@ BUILTIN = {
     "pymunk": "trhbench.backends.pymunk:PymunkChain",
     "pyelastica": "trhbench.backends.pyelastica:PyElasticaRod",
     "calculix": "trhbench.backends.calculix:CalculixSolid",
+    "genesis_fem": "trhbench.backends.genesis:GenesisFem",
 }
 # Import names whose distribution is named otherwise, for when the package is not installed (so
 # metadata cannot tell); installed packages are looked up in their metadata.
-DISTRIBUTION_OF_IMPORT = {"elastica": "pyelastica", "pydrake": "drake"}
+DISTRIBUTION_OF_IMPORT = {"elastica": "pyelastica", "pydrake": "drake", "genesis": "genesis-world"}
 
 
 def _plugins() -> dict[str, str]:
