@@ -55,7 +55,7 @@ def suffix_matrix(values: np.ndarray) -> np.ndarray:
 
 
 def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols, contacts, contact_params, impulse):
-    """Joint-space solve without contacts in loop form, for numba (same equations as JointSpace).
+    """Joint-space solve with this step's contacts in loop form, for numba (same equations as JointSpace).
 
     state (n, 6): x, y, angle, vx, vy, omega of the links (pymunk's velocities in, the corrected ones
     out); links (5, n): mass, half length, rotary inertia, dt c / l, normal added mass (zero without a
@@ -97,36 +97,64 @@ def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols, contacts, 
         b_yc += w * ny[k] * c
         b_cc += w * c * c
         a_xx[k], a_xy[k], a_yy[k], a_xc[k], a_yc[k], a_cc[k] = b_xx, b_xy, b_yy, b_xc, b_yc, b_cc
-    lhs = rotary.copy()
+    fluid = False
+    for k in range(n):
+        fluid = fluid or ma[k] != 0.0
+    lhs = rotary.copy()  # the lower triangle is assembled and factorised; m_a (with rot_added) is 0 in air
     m_a = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1):  # k >= max(i, j) = i
             lhs[i, j] += (s0[i] * (jx[i] * jx[j] + jy[i] * jy[j]) - sy[i] * (jy[i] + jy[j])
                           - sx[i] * (jx[i] + jx[j]) + srr[i])
-            m_a[i, j] = (jy[i] * jy[j] * a_xx[i] - (jy[i] * jx[j] + jx[i] * jy[j]) * a_xy[i]
-                         + jx[i] * jx[j] * a_yy[i] + (jy[i] + jy[j]) * a_xc[i] - (jx[i] + jx[j]) * a_yc[i] + a_cc[i])
-            lhs[j, i] = lhs[i, j]
-            m_a[j, i] = m_a[i, j]
-    rhs += (m_a + rot_added) @ qd
-    lhs += m_a
-    for i in range(n):
+            if fluid:
+                m_a[i, j] = (jy[i] * jy[j] * a_xx[i] - (jy[i] * jx[j] + jx[i] * jy[j]) * a_xy[i]
+                             + jx[i] * jx[j] * a_yy[i] + (jy[i] + jy[j]) * a_xc[i] - (jx[i] + jx[j]) * a_yc[i]
+                             + a_cc[i])
+                m_a[j, i] = m_a[i, j]
+                lhs[i, j] += m_a[i, j]
         lhs[i, i] += damping[i]
+    if fluid:
+        rhs += (m_a + rot_added) @ qd
+    for j in range(n):  # Cholesky lhs = F F^T in place (lower triangle): lhs is symmetric positive definite
+        d = lhs[j, j]
+        for k in range(j):
+            d -= lhs[j, k] * lhs[j, k]
+        lhs[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            e = lhs[i, j]
+            for k in range(j):
+                e -= lhs[i, k] * lhs[j, k]
+            lhs[i, j] = e / lhs[j, j]
     m_c = contacts.shape[0]
+    frictional = False
+    for c in range(m_c):
+        frictional = frictional or contacts[c, 6] > 0
+    rows = 2 * m_c if frictional else m_c
+    g = np.zeros((rows, n))  # contact rows: normal velocity (then tangential) per joint rate
+    for c in range(m_c):
+        cx, cy, cnx, cny = contacts[c, 1], contacts[c, 2], contacts[c, 3], contacts[c, 4]
+        for j in range(int(contacts[c, 0]) + 1):  # joints that move the contact point
+            ux, uy = -(cy - jy[j]), cx - jx[j]
+            g[c, j] = -(cnx * ux + cny * uy)  # velocity along -n (n: finger -> obstacle)
+            if frictional:
+                g[m_c + c, j] = -cny * ux + cnx * uy  # along t = (-ny, nx)
+    sol = np.empty((n, rows + 1))  # lhs^-1 [rhs, G^T]: the free rates and each row's response
+    sol[:, 0] = rhs
+    sol[:, 1:] = g.T
+    for col in range(rows + 1):
+        for i in range(n):  # F y = b
+            e = sol[i, col]
+            for k in range(i):
+                e -= lhs[i, k] * sol[k, col]
+            sol[i, col] = e / lhs[i, i]
+        for i in range(n - 1, -1, -1):  # F^T x = y
+            e = sol[i, col]
+            for k in range(i + 1, n):
+                e -= lhs[k, i] * sol[k, col]
+            sol[i, col] = e / lhs[i, i]
+    qd[:] = sol[:, 0]
     if m_c > 0:  # Signorini–Coulomb impulses by projected Gauss–Seidel, as JointSpace._contact and _pgs
-        frictional = False
-        for c in range(m_c):
-            frictional = frictional or contacts[c, 6] > 0
-        rows = 2 * m_c if frictional else m_c
-        g = np.zeros((rows, n))
-        for c in range(m_c):
-            cx, cy, cnx, cny = contacts[c, 1], contacts[c, 2], contacts[c, 3], contacts[c, 4]
-            for j in range(int(contacts[c, 0]) + 1):  # joints that move the contact point
-                ux, uy = -(cy - jy[j]), cx - jx[j]
-                g[c, j] = -(cnx * ux + cny * uy)  # velocity along -n (n: finger -> obstacle)
-                if frictional:
-                    g[m_c + c, j] = -cny * ux + cnx * uy  # along t = (-ny, nx)
-        response = np.linalg.solve(lhs, np.ascontiguousarray(g.T))
-        w, v0 = g @ response, g @ np.linalg.solve(lhs, rhs)
+        w, v0 = g @ sol[:, 1:], g @ sol[:, 0]
         slop, bias, dt = contact_params[0], contact_params[1], contact_params[2]
         lam = np.zeros(rows)
         for _ in range(40):
@@ -147,8 +175,7 @@ def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols, contacts, 
             if frictional:
                 impulse[0] -= lam[m_c + c] * -contacts[c, 4]
                 impulse[1] -= lam[m_c + c] * contacts[c, 3]
-        rhs += g.T @ lam
-    qd[:] = np.linalg.solve(lhs, rhs)
+        qd += sol[:, 1:] @ lam
     spin = sum_jy = sum_jx = 0.0
     for k in range(n):
         spin += qd[k]
