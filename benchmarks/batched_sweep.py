@@ -2,10 +2,11 @@
 worker process) against one process per case, on the `bench sweep` code path; and whether the
 records are the same.
 
-    .venv/bin/python benchmarks/batched_sweep.py [--links 2 41] [--dt 1e-3 8e-4 6e-4 5e-4 4e-4] [--workers 2]
+    .venv/bin/python benchmarks/batched_sweep.py [--links 2 41] [--dt 2e-3 1.6e-3 1.3e-3 1.1e-3 1e-3] [--workers 2]
     .venv/bin/python benchmarks/batched_sweep.py --rollout [--variants 64]
 
-Default: mujoco_chain on fold_inflation, n_links 2..41 x 5 time steps = 200 variants, both runs
+Default: mujoco_chain on fold_inflation, n_links 2..41 x 5 time steps (2 to 1 ms: cases of tens of
+milliseconds, the sweeps batching is for) = 200 variants, both runs
 through `execution.execute` (journal, progress, results.json) with the same workers, references
 computed once before either. Records are compared field by field, measured timings left out
 (`metrics` of kind timing, `*_per_s`, `process_s`, `notes`).
@@ -45,6 +46,13 @@ def without_timings(record: dict) -> dict:
     return out
 
 
+def differences(a, b, where="") -> list[str]:
+    """Paths of the fields where two records differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b)) for d in differences(a.get(k), b.get(k), f"{where}.{k}")]
+    return [] if a == b else [f"{where}: {str(a)[:80]} / {str(b)[:80]}"]
+
+
 def timed_run(cases: list[Case], folder: Path, scenario: spec.Scenario, workers: int, batch) -> tuple[float, list]:
     """Wall time [s] of the cases through `execute`, and the records."""
     t0 = time.perf_counter()
@@ -66,6 +74,9 @@ def sweep(args) -> None:
         load_a = load()
         batched_s, batched = timed_run(cases, Path(tmp, "batched"), scenario, args.workers, args.batch)
     same = sum(without_timings(a) == without_timings(b) for a, b in zip(alone, batched))
+    for a, b in zip(alone, batched):
+        if without_timings(a) != without_timings(b):
+            print(f"differ: {a['settings']}: {differences(without_timings(a), without_timings(b))}")
     engine = sum(r["metrics"]["setup_s"] + r["metrics"]["wall_s"] for r in batched if r["status"] == "ok")
     print(f"{len(cases)} variants, mujoco_chain on {scenario.id}, {args.workers} worker(s), "
           f"statuses {sorted({r['status'] for r in batched})}")
@@ -139,7 +150,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="fold_inflation")
     parser.add_argument("--links", type=int, nargs=2, default=[2, 41], metavar=("FIRST", "LAST"))
-    parser.add_argument("--dt", type=float, nargs="+", default=[1e-3, 8e-4, 6e-4, 5e-4, 4e-4])
+    parser.add_argument("--dt", type=float, nargs="+", default=[2e-3, 1.6e-3, 1.3e-3, 1.1e-3, 1e-3])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--batch", type=int, default=None, help="cases per process (default: automatic)")
     parser.add_argument("--rollout", action="store_true", help="measure mujoco.rollout instead")
