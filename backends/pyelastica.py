@@ -212,6 +212,11 @@ class FingerLoads:
         self.kv = self._kelvin_voigt(rod)
         self.v_before = np.zeros_like(rod.velocity_collection)
         self.contact_now = np.zeros(3)
+        self.k_drag = physics.drag_factor(sc) if self.fluid else 0.0
+        self.normal = np.zeros_like(rod.velocity_collection)  # (3, n + 1) face normals of this step's nodes
+        self.couple = np.zeros((3, self.n))  # (3, n) Munk couple per element, local frame [N*m]
+        if self.fluid:
+            self.fluid_forces, self.fluid_rates = _compiled(_fluid_forces), _compiled(_fluid_rates)
 
     def _kelvin_voigt(self, rod) -> np.ndarray:
         """Implicit-Euler update matrix of the in-plane spins omega[1, 1:] under c dkappa/dt, (n-1, n-1).
@@ -244,14 +249,12 @@ class FingerLoads:
 
     def apply_forces(self, rod, time) -> None:
         vel, pos = rod.velocity_collection, rod.position_collection
-        if self.fluid:
-            self.v_before[:] = vel
         force = rod.external_forces
-        force += self.weight
         if self.fluid:
-            force += self._drag(rod, vel)
-            if self.m_a:
-                force += self._gyroscopic(rod, vel)
+            self.fluid_forces(pos, vel, rod.director_collection, self.weight, self.node_len, self.k_drag,
+                              self.m_a, self.dl, self.v_before, self.normal, force, self.couple)
+        else:
+            force += self.weight
         if self.boxes:
             contact = self._contact(pos, vel)
             force += contact
@@ -263,50 +266,7 @@ class FingerLoads:
         moment = self.actuation.moment(float(time), self.tip_theta(rod))
         rod.external_torques[1, -1] -= moment  # curl toward -z: negative about d2 = -y
         if self.fluid and self.m_a:
-            rod.external_torques += self._munk_couple(rod)
-
-    def _node_normals(self, rod) -> np.ndarray:
-        """Unit d1 (the strip's face normal) at the nodes, (3, n + 1)."""
-        d1 = rod.director_collection[0]  # (3, n) world components of d1 per element
-        nodes = np.empty((3, self.n + 1))
-        nodes[:, 1:-1] = 0.5 * (d1[:, 1:] + d1[:, :-1])
-        nodes[:, 0], nodes[:, -1] = d1[:, 0], d1[:, -1]
-        return nodes / np.linalg.norm(nodes, axis=0)
-
-    def _drag(self, rod, vel) -> np.ndarray:
-        """Quadratic drag from the velocity normal to the strip's face at each node [N], (3, n + 1)."""
-        normal = self._node_normals(rod)
-        vn = np.einsum("ij,ij->j", vel, normal)
-        return normal * (physics.drag_per_length(self.scenario, vn) * self.node_len)
-
-    def _gyroscopic(self, rod, vel) -> np.ndarray:
-        """Velocity terms of the Lagrangian added mass at the nodes [N], (3, n + 1).
-
-        The added mass is the fluid's kinetic energy 1/2 m_a v_n^2 per length (docs/physics.md): force
-        -d/dt(m_a v_n n). dampen_rates gives its -m_a (a.n) n; with dn/dt = -(dt/dt . n) t the rest
-        is m_a (v_t dt/dt + v_n (dt/dt . n) t) per length, dt/dt the rate of the node's unit chord.
-        """
-        pos = rod.position_collection
-        chord = np.empty((3, self.n + 1))
-        chord[:, 1:-1], chord[:, 0], chord[:, -1] = pos[:, 2:] - pos[:, :-2], pos[:, 1] - pos[:, 0], pos[:, -1] - pos[:, -2]
-        rate = np.empty_like(chord)
-        rate[:, 1:-1], rate[:, 0], rate[:, -1] = vel[:, 2:] - vel[:, :-2], vel[:, 1] - vel[:, 0], vel[:, -1] - vel[:, -2]
-        length = np.linalg.norm(chord, axis=0)
-        t = chord / length
-        t_dot = (rate - t * np.einsum("ij,ij->j", rate, t)) / length
-        normal = self._node_normals(rod)
-        vt, vn = np.einsum("ij,ij->j", vel, t), np.einsum("ij,ij->j", vel, normal)
-        return self.m_a * self.node_len * (vt * t_dot + vn * np.einsum("ij,ij->j", t_dot, normal) * t)
-
-    def _munk_couple(self, rod) -> np.ndarray:
-        """The Lagrangian added mass' Munk couple -m_a v_n v_t per length, per element in the local
-        frame [N*m], (3, n); about t x n, the axis of the turn that raises phi along n = d1."""
-        vel, d = rod.velocity_collection, rod.director_collection
-        mid = 0.5 * (vel[:, 1:] + vel[:, :-1])
-        t, normal = d[2], d[0]
-        couple = -self.m_a * self.dl * np.einsum("ij,ij->j", mid, normal) * np.einsum("ij,ij->j", mid, t)
-        world = couple * np.cross(t, normal, axis=0)
-        return np.einsum("ijk,jk->ik", d, world)
+            rod.external_torques += self.couple  # computed with the forces, from the same state
 
     def _contact(self, pos, vel) -> np.ndarray:
         """Penalty contact of the rod as a capsule (radius h/2) with the boxes in x–z [N], (3, n + 1).
@@ -371,11 +331,8 @@ class FingerLoads:
         """Implicit Kelvin–Voigt on the in-plane spins; the fluid's share of each normal velocity change."""
         omega = rod.omega_collection
         omega[1, 1:] = self.kv @ omega[1, 1:]
-        if self.fluid:
-            vel = rod.velocity_collection
-            normal = self._node_normals(rod)
-            dv_n = np.einsum("ij,ij->j", vel - self.v_before, normal)
-            vel -= normal * (self.added_ratio * dv_n)
+        if self.fluid:  # the directors have not moved since apply_forces (PositionVerlet's dynamic step)
+            self.fluid_rates(rod.velocity_collection, self.v_before, self.normal, self.added_ratio)
 
     # ------------------------------------------------------------------ output
 
@@ -384,6 +341,78 @@ class FingerLoads:
         if self.contact_time <= 0:
             return np.zeros(3)
         return self.contact_force_sum / self.contact_time
+
+
+def _fluid_forces(pos, vel, d, weight, node_len, k_drag, m_a, dl, v_before, normal, force, couple):
+    """Under water, per step: weight - buoyancy, drag and the added mass' velocity terms added into
+    `force` [N], (3, n + 1); the Munk couple written into `couple` [N*m], (3, n), local frame; the
+    nodes' velocities [m/s] and unit face normals (mean d1 of their elements) kept in `v_before` and
+    `normal`, (3, n + 1), for `_fluid_rates`. Loop form, compiled with numba.
+
+    Drag: -k |v_n| v_n n per length, v_n = v . n. Added mass, the fluid's kinetic energy 1/2 m_a v_n^2
+    per length (docs/physics.md), force -d/dt(m_a v_n n): `_fluid_rates` gives -m_a (a.n) n and, with
+    dn/dt = -(dt/dt . n) t, the rest is m_a (v_t dt/dt + v_n (dt/dt . n) t) per length, t the node's
+    unit chord; per element the Munk couple -m_a v_n v_t per length about t x n (t = d3, n = d1).
+    """
+    n = d.shape[2]
+    for j in range(n + 1):
+        if j == 0 or j == n:  # an end node has one element
+            e = 0 if j == 0 else n - 1
+            nx, ny, nz = d[0, 0, e], d[0, 1, e], d[0, 2, e]
+        else:
+            nx, ny, nz = 0.5 * (d[0, 0, j] + d[0, 0, j - 1]), 0.5 * (d[0, 1, j] + d[0, 1, j - 1]), 0.5 * (d[0, 2, j] + d[0, 2, j - 1])
+        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+        normal[0, j], normal[1, j], normal[2, j] = nx, ny, nz
+        vx, vy, vz = vel[0, j], vel[1, j], vel[2, j]
+        v_before[0, j], v_before[1, j], v_before[2, j] = vx, vy, vz
+        vn = vx * nx + vy * ny + vz * nz
+        drag = -k_drag * abs(vn) * vn * node_len[j]
+        fx = force[0, j] + weight[0, j] + nx * drag
+        fy = force[1, j] + weight[1, j] + ny * drag
+        fz = force[2, j] + weight[2, j] + nz * drag
+        if m_a != 0.0:
+            a, b = (0, 1) if j == 0 else ((n - 1, n) if j == n else (j - 1, j + 1))
+            cx, cy, cz = pos[0, b] - pos[0, a], pos[1, b] - pos[1, a], pos[2, b] - pos[2, a]
+            rx, ry, rz = vel[0, b] - vel[0, a], vel[1, b] - vel[1, a], vel[2, b] - vel[2, a]
+            length = np.sqrt(cx * cx + cy * cy + cz * cz)
+            tx, ty, tz = cx / length, cy / length, cz / length
+            rt = rx * tx + ry * ty + rz * tz
+            dx, dy, dz = (rx - tx * rt) / length, (ry - ty * rt) / length, (rz - tz * rt) / length
+            vt = vx * tx + vy * ty + vz * tz
+            w = vn * (dx * nx + dy * ny + dz * nz)
+            scale = m_a * node_len[j]
+            fx += scale * (vt * dx + w * tx)
+            fy += scale * (vt * dy + w * ty)
+            fz += scale * (vt * dz + w * tz)
+        force[0, j], force[1, j], force[2, j] = fx, fy, fz
+    for k in range(n):
+        mx, my, mz = 0.5 * (vel[0, k + 1] + vel[0, k]), 0.5 * (vel[1, k + 1] + vel[1, k]), 0.5 * (vel[2, k + 1] + vel[2, k])
+        nx, ny, nz = d[0, 0, k], d[0, 1, k], d[0, 2, k]
+        tx, ty, tz = d[2, 0, k], d[2, 1, k], d[2, 2, k]
+        c = -m_a * dl * (mx * nx + my * ny + mz * nz) * (mx * tx + my * ty + mz * tz)
+        wx, wy, wz = c * (ty * nz - tz * ny), c * (tz * nx - tx * nz), c * (tx * ny - ty * nx)
+        for i in range(3):
+            couple[i, k] = d[i, 0, k] * wx + d[i, 1, k] * wy + d[i, 2, k] * wz
+
+
+def _fluid_rates(vel, v_before, normal, added_ratio):
+    """The fluid's share `added_ratio` of each node's velocity change along `normal` since `v_before`,
+    taken out of `vel` [m/s], (3, n + 1): the added mass' -m_a (a.n) n, implicit and exact per node."""
+    for j in range(vel.shape[1]):
+        nx, ny, nz = normal[0, j], normal[1, j], normal[2, j]
+        dv = (vel[0, j] - v_before[0, j]) * nx + (vel[1, j] - v_before[1, j]) * ny + (vel[2, j] - v_before[2, j]) * nz
+        s = added_ratio * dv
+        vel[0, j] -= nx * s
+        vel[1, j] -= ny * s
+        vel[2, j] -= nz * s
+
+
+def _compiled(function):
+    """`function` compiled with numba (PyElastica's own dependency), cached on disk."""
+    import numba
+
+    return numba.njit(cache=True)(function)
 
 
 def _elastica_classes(ea):
