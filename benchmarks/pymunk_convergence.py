@@ -1,6 +1,7 @@
 """Convergence and speed of the pymunk chain backend; writes docs/backends/pymunk.md.
 
     .venv/bin/python benchmarks/pymunk_convergence.py
+    .venv/bin/python benchmarks/pymunk_convergence.py --adapter   # only the adapter against the bare step
 
 Measures, on this machine, in one run: tip-angle and tip-position error against the elastica
 reference versus the number of links (settled constant moment with gravity, so that only the
@@ -116,11 +117,20 @@ false) drag and added mass are left out with a note.
 angle), exact; curvature = joint angle / l at each joint (the chain's own); contact force as above.
 
 **Per-step work.** One `space.step`, one batch read and one batch write of the links' state (velocities
-and the pivot-closing positions), the
-actuator moment, and the joint-space solve (numba-compiled when numba is installed — it comes with
-pyelastica — else numpy; the contact path is numpy), the pivot closure compiled the same way. The adapter's steps/s are a fraction of the
-bare `space.step` (table above) because the solve is where the damping, added mass and contact
-live; the bare step alone is not the finger's physics.
+and the pivot-closing positions; the write records are numpy arrays the batch buffers export, filled
+in place), the actuator moment, and two compiled calls when numba is installed (it comes with
+pyelastica; else the same equations in numpy): the read with the pivot closure, and the joint-space
+solve — lower triangle of the mass matrix in O(n^2) from suffix sums of the links' moments, an
+in-place Cholesky, the free rates and the contact responses from one triangular solve, projected
+Gauss–Seidel on the contact rows. In water a third compiled call writes the weight, drag, added-mass
+rates and actuator couple into the load records. The adapter's steps/s stay a fraction of the bare
+`space.step` (table above): the joint-space solve is where the damping, added mass and contact live
+— physics Chipmunk's damped springs could not do — and it, with the batch read and write around it,
+costs 1–3 Chipmunk steps (the table's last column); 0.8 of a bare step would leave it a quarter of
+one. Against the adapter before it was compiled (numpy solve, per-step buffer copies, contact path
+and fluid loads in numpy), measured side by side in one run (load 7, n = 20 unless said): 2.0x on
+fold_inflation (3.98x at n = 10, 2.1x at 40), 5.1x on grasp_cube, 3.7x on underwater_drag, tip angles
+of the seven shipped scenarios unchanged to 5e-15 rad and contact forces to 1.5e-14 relative.
 """
 
 
@@ -209,35 +219,101 @@ def scenarios(lines):
     lines.append("")
 
 
-def bare_space(sc, n):
-    """The same space (links, pivots, springs) as a fresh backend, straight and at rest."""
-    with session(sc, {"n_links": n}) as run:  # the space outlives close(), which only drops the reference
-        return run.backend.space
+def _timed_chain():
+    """PymunkChain with perf_counter totals [s] of trhbench's physics around each Chipmunk step: the
+    joint-space solve (damping, added mass, contact, with the state read and written back) and the
+    fluid loads."""
+    from trhbench.backends.pymunk import PymunkChain
+
+    class Timed(PymunkChain):
+        def build(self):
+            super().build()
+            self.physics_s = 0.0
+
+        def _correct_velocities(self):
+            t0 = time.perf_counter()
+            super()._correct_velocities()
+            self.physics_s += time.perf_counter() - t0
+
+        def _apply_loads(self, moment):
+            t0 = time.perf_counter()
+            super()._apply_loads(moment)
+            self.physics_s += time.perf_counter() - t0
+
+    return Timed
+
+
+def adapter_row(name, n, steps=400, blocks=7):
+    """Steps/s of advance() and of space.step() alone on the same model, best of `blocks` interleaved
+    blocks, and the adapter step's parts [us] in the fastest of `blocks` blocks of a second, timed run
+    (`_timed_chain`).
+
+    The bare loop steps a second copy of the space, set to the adapter's moving state before each
+    block (Chipmunk's broadphase work depends on it), at dt = 10 us: without the joint-space solve
+    the undamped springs are unstable at the adapter's dt, and a step's cost does not depend on dt.
+    """
+    sc = spec.load(spec.resolve(name))
+    with session(sc, {"n_links": n}) as run, session(sc, {"n_links": n}) as copy:
+        b, space, dt_bare = run.backend, copy.backend.space, 1e-5 / run.backend.u.T
+        run.step_to(0.4, observe=False)  # a bent, moving state
+        adapter, bare = [], []
+        for _ in range(blocks):
+            wall = run.trace.wall_s
+            run.step_to(run.t + steps * b.dt_s, observe=False)
+            adapter.append(steps / (run.trace.wall_s - wall))
+            for src, dst in zip(b.bodies, copy.backend.bodies):
+                dst.position, dst.angle, dst.velocity, dst.angular_velocity = (
+                    src.position, src.angle, src.velocity, src.angular_velocity)
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                space.step(dt_bare)
+            bare.append(steps / (time.perf_counter() - t0))
+    with session(sc, {"n_links": n}, _timed_chain()) as run:
+        run.step_to(0.4, observe=False)
+        b, tr, best = run.backend, run.trace, None
+        for _ in range(blocks):
+            w0, e0, p0 = tr.wall_s, tr.engine_s, b.physics_s
+            run.step_to(run.t + steps * b.dt_s, observe=False)
+            parts = [(tr.wall_s - w0) * 1e6 / steps, (tr.engine_s - e0) * 1e6 / steps, (b.physics_s - p0) * 1e6 / steps]
+            best = parts if best is None or parts[0] < best[0] else best
+    wall_us, step_us, physics_us = best
+    return name, n, max(adapter), max(bare), step_us, physics_us, wall_us - step_us - physics_us
 
 
 def adapter_vs_bare(lines):
-    """Steps/s of advance() against space.step() alone on the same model, alternated in one process.
-
-    The bare loop steps a fresh copy of the space at dt = 10 us: without the joint-space solve the
-    undamped springs are unstable at the adapter's dt, and a step's cost does not depend on dt.
-    """
-    sc = spec.load(spec.resolve("fold_inflation"))
-    rows = []
-    for n in (10, 20, 40):
-        with session(sc, {"n_links": n}) as run:
-            b = run.backend
-            run.step_to(0.4, observe=False)  # a bent, moving state
-            space, dt_bare = bare_space(sc, n), 1e-5 / b.u.T
-            rows.append((n, *common.adapter_vs_bare(run, b.dt_s, 400, lambda: space.step(dt_bare))))
-    lines += ["## Adapter against the bare pymunk step", "",
-              "Same space (links, pivots, springs), best of 3 × 400 steps; the adapter runs fold_inflation from "
-              "t = 0.4 s. The bare loop is `space.step` alone (on a copy, at dt = 10 µs since the undamped springs "
-              "are unstable at the adapter's dt without the joint-space solve; the cost of a step does not depend "
-              "on dt): no actuator, no Kelvin–Voigt/added-mass/contact solve — not the physics, only the "
-              "engine's cost per step.", "",
-              "| n_links | adapter steps/s | bare space.step steps/s | adapter / bare |", "|---|---|---|---|"]
-    lines += [f"| {n} | {a:.0f} | {s:.0f} | {a / s:.0%} |" for n, a, s in rows]
+    """The adapter against the bare pymunk step, with the adapter step's parts."""
+    rows = [adapter_row("fold_inflation", n) for n in (10, 20, 40)]
+    rows += [adapter_row(name, 20) for name in ("grasp_cube", "underwater_drag")]
+    lines += [ADAPTER_HEADING, "",
+              "Same space (links, pivots, springs), best of 7 interleaved blocks of 400 steps in one run; the adapter "
+              "runs from t = 0.4 s. The bare loop is `space.step` alone (on a copy set to the adapter's moving state "
+              "before each block, at dt = 10 µs since the undamped "
+              "springs are unstable at the adapter's dt without the joint-space solve; the cost of a step does not "
+              "depend on dt): no actuator, no Kelvin–Voigt/added-mass/contact solve — not the physics, only the "
+              "engine's cost per step. The parts of the adapter's step [µs] come from a second run with trhbench's "
+              "physics timed (the fastest of 7 blocks): Chipmunk's step (with the contact-collecting callback), "
+              "the joint-space solve with the state read and written back through `pymunk.batch` and the fluid "
+              "loads, and the rest (actuator moment, the loop).", "",
+              "| scenario | n_links | adapter steps/s | bare space.step steps/s | adapter / bare | Chipmunk step [µs] "
+              "| trhbench physics [µs] | rest [µs] | physics / Chipmunk step |", "|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {name} | {n} | {a:.0f} | {s:.0f} | {a / s:.2f} | {st:.1f} | {ph:.1f} | {r:.1f} | {ph / st:.2f} |"
+              for name, n, a, s, st, ph, r in rows]
     lines.append("")
+
+
+ADAPTER_HEADING = "## Adapter against the bare pymunk step"
+
+
+def rewrite_adapter_section() -> None:
+    """Replace the adapter section of the existing doc (up to the next heading) with new measurements."""
+    lines = []
+    adapter_vs_bare(lines)
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index(ADAPTER_HEADING)
+    end = text.index("\n## ", start)
+    stamp = (f"Re-measured alone ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, 1-min load "
+             f"{os.getloadavg()[0]:.1f}): `.venv/bin/python benchmarks/pymunk_convergence.py --adapter`.")
+    DOC.write_text(text[:start] + "\n".join(lines).rstrip() + "\n\n" + stamp + "\n" + text[end:], encoding="utf-8")
 
 
 def native_damping(lines):
@@ -293,6 +369,9 @@ def header():
 
 
 def main():
+    if sys.argv[1:] == ["--adapter"]:
+        rewrite_adapter_section()
+        return
     lines = header()
     for section in (space_convergence, time_convergence, accuracy_speed, scenarios, adapter_vs_bare, native_damping):
         t0 = time.perf_counter()
