@@ -87,6 +87,40 @@ def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau)
         tau[i] = load[i] - k * (q[i] + dt * v_end[i]) - c * v_end[i]
 
 
+def _fluid_torques(q, v, moment, lengths, weight_lever, drag_factor, added_mass, mass, joint_mass, lhs_inv, added,
+                   k, c, dt, tau):
+    """`PybulletChain._torques` in a dense fluid without held contacts, in array form for numba: the
+    same drag, added-mass rates, Munk couple and centrifugal correction (complex x + i z, SI); the
+    joint torques tau (n,) [N*m] written in place."""
+    phi, w = np.cumsum(q), np.cumsum(v)
+    e = np.exp(-1j * phi)
+    normal = 1j * e
+    end = -1j * lengths * e * w  # velocity gained along each link
+    centre = np.cumsum(end) - 0.5 * end
+    v_normal = (np.conj(normal) * centre).real
+    drag = -drag_factor * np.abs(v_normal) * v_normal * normal
+    couple = np.zeros(q.size)
+    with_added = np.any(added_mass != 0.0)
+    if with_added:
+        n_hat = -1j * e
+        vt, vn = (np.conj(e) * centre).real, (np.conj(n_hat) * centre).real
+        convective = np.zeros(q.size)
+        for i in range(q.size):
+            for j in range(i):
+                convective[i] -= np.sin(phi[j] - phi[i]) * (w[j] ** 2 * lengths[j])
+        drag = drag + added_mass * ((w * vt - convective) * n_hat + w * vn * e)
+        couple = np.cumsum((-added_mass * vt * vn)[::-1])[::-1]
+    lever_force = weight_lever + lengths * (np.cumsum(drag[::-1])[::-1] - 0.5 * drag)
+    load = moment + np.cumsum((-(np.conj(e) * lever_force).imag)[::-1])[::-1] + couple
+    rhs = joint_mass @ v + dt * (load - k * q)
+    if with_added:
+        spin = lengths * w**2 * e
+        centrifugal = -mass * -(np.cumsum(spin) - 0.5 * spin)
+        rhs += dt * np.cumsum((-(np.conj(e) * (lengths * (np.cumsum(centrifugal[::-1])[::-1] - 0.5 * centrifugal))).imag)[::-1])[::-1]
+    v_end = lhs_inv @ rhs
+    tau[:] = load - k * (q + dt * v_end) - c * v_end - added @ (v_end - v) / dt
+
+
 def _compiled(function):
     """`function` compiled with numba (cached on disk), or None without numba (numpy paths)."""
     try:
@@ -190,6 +224,9 @@ class PybulletChain(Backend):
         if self.air_kernel is not None:  # compile (or load from the cache) inside the timed setup
             self.air_kernel(self.q, self.v, 0.0, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint,
                             self.c_joint, dt, self.tau.copy())
+        self.fluid_kernel = _compiled(_fluid_torques) if self.fluid else None
+        if self.fluid_kernel is not None:
+            self.fluid_kernel(*self._fluid_args(0.0), self.tau.copy())
         self.notes.append(f"chain of {n} joints at the link midpoints (first half link clamped), "
                           f"joint stiffness EI/l and damping c/l, l = {self.l * 1e3:.4g} mm, dt = {dt:g} s")
         self.notes.append("spring/damper torques linearly implicit (backward Euler with the joint-space mass "
@@ -288,6 +325,9 @@ class PybulletChain(Backend):
             self.air_kernel(q, v, moment, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint,
                             self.c_joint, dt, self.tau)
             return self.tau
+        if self.fluid_kernel is not None and not self.contacts:
+            self.fluid_kernel(*self._fluid_args(self.actuation.moment(t, float(q.cumsum()[-1]))), self.tau)
+            return self.tau
         phi = q.cumsum()
         e = np.exp(-1j * phi)
         lever_force = self.weight_lever
@@ -316,6 +356,11 @@ class PybulletChain(Backend):
         if self.fluid:
             tau -= self.added @ (v_end - v) / dt
         return tau
+
+    def _fluid_args(self, moment: float) -> tuple:
+        """The arguments of `_fluid_torques` before tau, for the current state and actuator moment [N*m]."""
+        return (self.q, self.v, moment, self.lengths, self.weight_lever, self.drag_factor, self.added_mass, self.mass,
+                self.joint_mass, self.lhs_inv, self.added, self.k_joint, self.c_joint, self.step_s)
 
     def _added_mass_rates(self, phi, e, centre, w):
         """The velocity terms of the links' added mass that the joint-space M_a v_dot leaves out:
