@@ -92,3 +92,31 @@ def test_automatic_batches_only_for_backends_that_declare_batch_safe():
     if available("mujoco_chain"):
         chain = [Case("s", "mujoco_chain", {"n_links": n}) for n in range(2, 8)]
         assert batches(chain, None, 2) == [[0, 2, 4], [1, 3, 5]]
+
+
+def test_an_interrupted_batched_sweep_resumes_to_the_uninterrupted_records(tmp_path):
+    """Ctrl-C kills the batch processes and keeps the cases they reported; --resume runs the rest."""
+    import signal
+    import time
+
+    scen = tmp_path / "long.toml"  # 50 load steps: most of a second a case, long enough to interrupt
+    scen.write_text(SHORT.replace('"0.1 s"', '"0.5 s"').replace('"0.05 s"', '"10 ms"'))
+    grid = ["sweep", "--scenario", str(scen), "--grid", "analytic.points=3,5,7,9,11,13", "--workers", "1",
+            "--batch", "6"]
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", *grid, "--out", str(cut)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
+    journal = cut / "records.partial.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 1):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    partial = json.loads((cut / "results.json").read_text())
+    assert partial["manifest"]["batch"] == 6 and 1 <= len(partial["records"]) < 6
+    assert bench("sweep", "--resume", str(cut)).returncode == 0
+    assert bench(*grid, "--out", str(tmp_path / "whole")).returncode == 0
+    a = json.loads((tmp_path / "whole" / "results.json").read_text())["records"]
+    b = json.loads((cut / "results.json").read_text())["records"]
+    assert [without_timings(r) for r in b] == [without_timings(r) for r in a]
