@@ -69,10 +69,12 @@ def _add_boxes(p, cid, scenario, mass: float = 0.0) -> list[int]:
     return ids
 
 
-def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau):
-    """`PybulletChain._torques` without fluid loads or held contacts, in loop form for numba: the
-    joint torques tau (n,) [N*m] written in place, from angles q, rates v, the actuator moment [N*m],
-    the weight's lever forces (complex, n), the joint-space mass matrix and the implicit step's inverse."""
+def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau, lengths, x0, contacts, links):
+    """`PybulletChain._torques` without fluid loads, in loop form for numba: the joint torques tau (n,)
+    [N*m] written in place, from angles q, rates v, the actuator moment [N*m], the weight's lever forces
+    (complex, n), the joint-space mass matrix and the implicit step's inverse. contacts (m, 3) complex:
+    the last step's held contact points, normals and friction forces on links `links` (m,), as
+    `_held_contacts` takes them (m may be 0); lengths and x0 place the joints."""
     n = q.size
     phi = np.cumsum(q)
     load = np.empty(n)
@@ -82,7 +84,45 @@ def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau)
         acc += -(np.sin(phi[i]) * f.real + np.cos(phi[i]) * f.imag)
         load[i] = moment + acc
     rhs = joint_mass @ v + dt * (load - k * q)
-    v_end = lhs_inv @ rhs
+    m = contacts.shape[0]
+    if m == 0:
+        v_end = lhs_inv @ rhs
+    else:  # as _held_contacts: friction as a load, normals held by an active set
+        step = lengths * np.exp(-1j * phi)
+        o = np.cumsum(step) - step + x0
+        d = np.zeros((m, n), dtype=np.complex128)
+        for a in range(m):
+            for i in range(links[a] + 1):
+                d[a, i] = contacts[a, 0] - o[i]
+        velocity = -1j * d  # the contact point's velocity per joint rate
+        push = rhs.copy()
+        for i in range(n):
+            for a in range(m):
+                push[i] += dt * (np.conj(velocity[a, i]) * contacts[a, 2]).real
+        free = lhs_inv @ push
+        rows = np.empty((m, n))
+        for a in range(m):
+            for i in range(n):
+                rows[a, i] = (np.conj(contacts[a, 1]) * velocity[a, i]).real
+        response = lhs_inv @ np.ascontiguousarray(rows.T)
+        v_end = free.copy()
+        if m == 1:
+            impulse = -(rows[0] @ free) / (rows[0] @ response[:, 0])
+            v_end += response[:, 0] * max(impulse, 0.0)
+        else:
+            active = np.ones(m, dtype=np.bool_)
+            while active.any():
+                idx = np.flatnonzero(active)
+                sub_rows, sub_resp = rows[idx], np.ascontiguousarray(response[:, idx])
+                schur = sub_rows @ sub_resp
+                reg = REGULARISE * np.trace(schur) / idx.size
+                for a in range(idx.size):
+                    schur[a, a] += reg
+                impulse = np.linalg.solve(schur, -(sub_rows @ free))
+                if impulse.min() >= 0:
+                    v_end = free + sub_resp @ impulse
+                    break
+                active[idx[impulse.argmin()]] = False
     for i in range(n):
         tau[i] = load[i] - k * (q[i] + dt * v_end[i]) - c * v_end[i]
 
@@ -215,6 +255,7 @@ class PybulletChain(Backend):
         self.boxes = _add_boxes(self.p, self.cid, sc)
         self.joints = list(range(n))
         self.contacts = []
+        self.no_contacts, self.no_links = np.zeros((0, 3), complex), np.zeros(0, np.int64)
         self.force_on_boxes = np.zeros(3)
         self.q, self.v = np.zeros(n), np.zeros(n)
         self.refresh_squared = self.settings["inertia_refresh"] ** 2
@@ -222,8 +263,7 @@ class PybulletChain(Backend):
         self.tau = np.zeros(n)
         self.air_kernel = None if self.fluid else _compiled(_air_torques)
         if self.air_kernel is not None:  # compile (or load from the cache) inside the timed setup
-            self.air_kernel(self.q, self.v, 0.0, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint,
-                            self.c_joint, dt, self.tau.copy())
+            self.air_kernel(*self._air_args(0.0), self.tau.copy(), *self._held_args())
         self.fluid_kernel = _compiled(_fluid_torques) if self.fluid else None
         if self.fluid_kernel is not None:
             self.fluid_kernel(*self._fluid_args(0.0), self.tau.copy())
@@ -320,10 +360,9 @@ class PybulletChain(Backend):
         moved = q - self.q_inertia
         if moved @ moved > self.refresh_squared:
             self._refresh_inertia()
-        if self.air_kernel is not None and not self.contacts:
-            moment = self.actuation.moment(t, float(q.cumsum()[-1]))
-            self.air_kernel(q, v, moment, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint,
-                            self.c_joint, dt, self.tau)
+        if self.air_kernel is not None:
+            self.air_kernel(*self._air_args(self.actuation.moment(t, float(q.cumsum()[-1]))), self.tau,
+                            *self._held_args())
             return self.tau
         if self.fluid_kernel is not None and not self.contacts:
             self.fluid_kernel(*self._fluid_args(self.actuation.moment(t, float(q.cumsum()[-1]))), self.tau)
@@ -356,6 +395,18 @@ class PybulletChain(Backend):
         if self.fluid:
             tau -= self.added @ (v_end - v) / dt
         return tau
+
+    def _air_args(self, moment: float) -> tuple:
+        """The arguments of `_air_torques` before tau, for the current state and actuator moment [N*m]."""
+        return (self.q, self.v, moment, self.weight_lever, self.joint_mass, self.lhs_inv, self.k_joint, self.c_joint,
+                self.step_s)
+
+    def _held_args(self) -> tuple:
+        """The arguments of `_air_torques` after tau: the link lengths, the first joint's x and the held contacts."""
+        if not self.contacts:
+            return self.lengths, self.kin.x0, self.no_contacts, self.no_links
+        points, normals, friction, links = zip(*self.contacts)
+        return self.lengths, self.kin.x0, np.array([points, normals, friction]).T, np.array(links)
 
     def _fluid_args(self, moment: float) -> tuple:
         """The arguments of `_fluid_torques` before tau, for the current state and actuator moment [N*m]."""
