@@ -25,7 +25,7 @@ from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Choice, Integer, Quantity
 
-INSTALL = "pip install -e '.[genesis]' -c constraints.txt"
+INSTALL = "pip install -e '.[genesis]'"  # not with -c constraints.txt: its pillow 13 conflicts (docs/backends/genesis.md)
 FLOOR_M = -10.0  # (m) Genesis's FEM floor, moved far below the finger (its default z = 0 is the clamp height)
 BETA_1 = 1.8751  # first root of 1 + cos b cosh b = 0: clamped-free first bending mode
 FLUID_WHY = "Genesis's FEM has no fluid model and no public per-node force to apply one; buoyancy is reduced gravity"
@@ -49,9 +49,10 @@ class GenesisFem(Backend):
                                       "docs/backends/genesis.md)", ge=1),
         "material": Choice("stable_neohookean", "Genesis's constitutive model (its explicit solver has no "
                            "linear_corotated)", ("stable_neohookean", "linear")),
-        "dt": Quantity(1e-5, "explicit time step; CFL-bound: 2e-5 s diverges on 20x1x2", units.TIME, gt=0),
+        "cfl": Quantity(0.5, "explicit time step as a fraction of the smallest tet height over the P-wave speed "
+                        "(measured: 0.41 and 0.78 stable, 0.82 and 1.1 diverge)", units.NONE, gt=0, le=1),
     }
-    quick_settings = {"elements_length": 8, "elements_thickness": 1, "dt": 4e-5}
+    quick_settings = {"elements_length": 8, "elements_thickness": 1}
 
     @classmethod
     def version(cls) -> str:
@@ -72,9 +73,9 @@ class GenesisFem(Backend):
         f = self.scenario.finger
         self.shape = tuple(self.settings[k] for k in ("elements_length", "elements_width", "elements_thickness"))
         self.points, self.tets = strip_tet_mesh(f.length, f.width, f.thickness, *self.shape)
-        self.dt = self.fitted_step(self.settings["dt"])
         self.actuation = model.Actuation(self.scenario)
         self._engine_elasticity(f)
+        self.dt = self.fitted_step(self.settings["cfl"] * _min_height(self.points, self.tets) / self._wave_speed(f))
         self._muscle_layout(f)
         self._make_scene(f)
         self._stations()
@@ -87,6 +88,11 @@ class GenesisFem(Backend):
         self.engine_e, self.engine_nu = f.youngs_modulus, f.poisson_ratio
         if self.settings["material"] == "stable_neohookean":
             self.engine_e, self.engine_nu = stable_neohookean_moduli(f.youngs_modulus, f.poisson_ratio)
+
+    def _wave_speed(self, f) -> float:
+        """P-wave speed of the solid Genesis is given [m/s]."""
+        e, nu = self.engine_e, self.engine_nu
+        return math.sqrt(e * (1 - nu) / ((1 + nu) * (1 - 2 * nu) * f.density))
 
     def _muscle_layout(self, f) -> None:
         """Muscle groups by tet centroid height, and the actuation per unit moment [1/(N*m)] of each group."""
@@ -140,7 +146,8 @@ class GenesisFem(Backend):
     def _notes(self) -> None:
         nx, ny, nz = self.shape
         self.notes.append(f"{len(self.tets)} linear tets ({nx}x{ny}x{nz} hexahedra x 6, trhbench.mesh), "
-                          f"{len(self.points)} nodes, {self.settings['material']}, explicit FEM, dt = {self.dt:.3g} s; "
+                          f"{len(self.points)} nodes, {self.settings['material']}, explicit FEM, dt = {self.dt:.3g} s "
+                          f"(cfl {self.settings['cfl']:g}); "
                           "linear tets lock in bending (too stiff when coarse)")
         self.notes.append(f"actuator moment as Genesis's muscle active stress, linear in the tet centroid height "
                           f"({len(self.actu_per_moment)} muscle groups): a couple over every slab, net axial force "
@@ -175,19 +182,34 @@ class GenesisFem(Backend):
                 self.scene.step()
             self.steps += 1
             self.body._tgt_buffer["actu"].clear()  # Genesis tapes every input for its gradients; none are wanted
-            self.theta = self._tip_angle(self._nodes())
+            self.theta = self._tip_angle(self._checked_nodes())
 
-    def observe(self) -> Observation:
+    def _checked_nodes(self) -> np.ndarray:
+        """Node positions [m], shape (n, 3); raises on a blow-up."""
         nodes = self._nodes()
         # a finger clamped at the origin cannot reach beyond twice its length: anything else is a blow-up
         if not np.all(np.isfinite(nodes)) or np.abs(nodes).max() > 2 * self.scenario.finger.length:
             raise RuntimeError(f"explicit FEM diverged at t = {self.steps * self.dt:g} s (dt = {self.dt:.3g} s: "
-                               "shorten it)")
+                               "lower cfl)")
+        return nodes
+
+    def observe(self) -> Observation:
+        nodes = self._checked_nodes()
         centre = nodes[self.section].mean(axis=1)
         return Observation(self.s.copy(), centre[:, 0], centre[:, 2], self.theta, None)
 
     def close(self) -> None:
         self.scene = self.body = None
+
+
+def _min_height(points: np.ndarray, tets: np.ndarray) -> float:
+    """The smallest altitude of any tet [m] (the explicit step's length scale)."""
+    corners = points[tets]
+    volume6 = np.abs(np.einsum("ij,ij->i", np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                               corners[:, 3] - corners[:, 0]))
+    heights = [volume6 / np.linalg.norm(np.cross(corners[:, b] - corners[:, a], corners[:, c] - corners[:, a]), axis=1)
+               for a, b, c in ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2))]
+    return float(np.min(heights))
 
 
 def stable_neohookean_moduli(youngs_modulus: float, poisson_ratio: float) -> tuple[float, float]:

@@ -1,11 +1,13 @@
-"""Same mesh, every FEM engine: pybullet_fem, drake_fem and a CalculiX C3D4 static run load the one
-Kuhn tetrahedral mesh of `trhbench.mesh` at each resolution, under a uniform moment with gravity off.
+"""Same mesh, every FEM engine: pybullet_fem, drake_fem, genesis_fem and CalculiX C3D4 static runs load
+the one Kuhn tetrahedral mesh of `trhbench.mesh` at each resolution, under a uniform moment with gravity off.
 
 Each engine's settled tip angle is compared with the CalculiX C3D4 static solution on the same
-mesh (engine error: same elements, same nodes) and with the elastica M L / EI (element plus engine
-error). Writes results/same_mesh.md.
+mesh under the same load (engine error: same elements, same nodes, same load: an end couple on a
+rigid tip for pybullet_fem and drake_fem, the muscle active stress for genesis_fem) and with the
+elastica M L / EI (element plus engine error). Writes results/same_mesh.md.
 
-    .venv/bin/python benchmarks/same_mesh.py            # about 3 minutes on 2 cores
+    .venv/bin/python benchmarks/same_mesh.py            # about 3 minutes on 2 cores, genesis_fem skipped
+    .venv-genesis/bin/python benchmarks/same_mesh.py    # with genesis_fem (the genesis extra): about 15 minutes
 """
 from __future__ import annotations
 
@@ -27,7 +29,8 @@ from trhbench.simulate import simulate
 ROOT = Path(__file__).resolve().parents[1]
 RESOLUTIONS = ((10, 1, 1), (20, 1, 2), (40, 1, 4))  # hexahedra along, across, through (6 tets each)
 THETA = 0.5  # (rad) elastica tip angle M L / EI of the load: small strain, well inside every engine's range
-ENGINES = ("pybullet_fem", "drake_fem")
+ENGINES = ("pybullet_fem", "drake_fem", "genesis_fem")
+REFERENCE = {"genesis_fem": "ccx_active"}  # the C3D4 run under that engine's load; others: "ccx" (tip couple)
 
 
 def scenario(theta: float = THETA):
@@ -61,6 +64,58 @@ def c3d4_deck(finger, shape, moment: float) -> str:
               "*STEP, NLGEOM, INC=1000", "*STATIC", "0.25, 1.0, 1e-5, 0.25", "*CLOAD", f"{rot}, 2, {moment:.12g}",
               "*NODE PRINT, NSET=ROTN", "U", "*END STEP"]
     return "\n".join(lines) + "\n"
+
+
+def active_stress_per_height(finger, shape, moment: float) -> float:
+    """c [1/m] of the active nominal stress E c z along x, z the tet's centroid height, whose moment over
+    a hexahedron slab is `moment` [N*m]: the load genesis_fem's muscle material carries."""
+    points, tets = strip_tet_mesh(finger.length, finger.width, finger.thickness, *shape)
+    zc = points[tets].mean(axis=1)[:, 2]
+    volume = finger.length * finger.width * finger.thickness / len(tets)  # equal Kuhn tets
+    return moment / (finger.youngs_modulus * np.sum(zc**2) * volume / finger.length)
+
+
+def c3d4_active_deck(finger, shape, moment: float) -> str:
+    """CalculiX deck: the same tets as C3D4 under genesis_fem's load, an active stress -E c z along x.
+
+    It is an eigenstrain (1, -nu, -nu) T with T = c z at the nodes: C3D4's one integration point
+    sees the centroid's T, and for an isotropic solid that eigenstrain is the uniaxial stress E T
+    along x (the lateral stresses cancel). x = 0 face clamped, tip face free (NLGEOM static).
+    """
+    points, tets = strip_tet_mesh(finger.length, finger.width, finger.thickness, *shape)
+    c = active_stress_per_height(finger, shape, moment)
+    nu = finger.poisson_ratio
+    root = np.flatnonzero(points[:, 0] <= 1e-12) + 1
+    tip = np.flatnonzero(points[:, 0] >= finger.length - 1e-12) + 1
+    lines = ["*NODE"] + [f"{i + 1}, {x:.12g}, {y:.12g}, {z:.12g}" for i, (x, y, z) in enumerate(points)]
+    lines += ["*ELEMENT, TYPE=C3D4, ELSET=EFINGER"] + [f"{k + 1}, " + ", ".join(str(v + 1) for v in t)
+                                                       for k, t in enumerate(tets)]
+    lines += _nset("ROOT", root) + _nset("TIP", tip) + _nset("NALL", range(1, len(points) + 1))
+    lines += ["*MATERIAL, NAME=TPU", "*ELASTIC", f"{finger.youngs_modulus:.9g}, {nu:.9g}",
+              "*EXPANSION, TYPE=ORTHO, ZERO=0", f"1.0, {-nu:.9g}, {-nu:.9g}",
+              "*SOLID SECTION, ELSET=EFINGER, MATERIAL=TPU", "*INITIAL CONDITIONS, TYPE=TEMPERATURE", "NALL, 0.0",
+              "*BOUNDARY", "ROOT, 1, 3", "*STEP, NLGEOM, INC=1000", "*STATIC", "0.25, 1.0, 1e-5, 0.25", "*TEMPERATURE"]
+    lines += [f"{i + 1}, {c * z:.12g}" for i, z in enumerate(points[:, 2])]
+    lines += ["*NODE PRINT, NSET=TIP", "U", "*END STEP"]
+    return "\n".join(lines) + "\n"
+
+
+def ccx_active_tip(finger, shape, moment: float) -> tuple[float, float]:
+    """C3D4 static tip angle [rad] under the active-stress load (the tip face's best-fit line in x-z)
+    and the length change of the tip face's centre [m]."""
+    points, _ = strip_tet_mesh(finger.length, finger.width, finger.thickness, *shape)
+    tip = np.flatnonzero(points[:, 0] >= finger.length - 1e-12)
+    with tempfile.TemporaryDirectory(prefix="trhbench-c3d4a-") as tmp:
+        Path(tmp, "finger.inp").write_text(c3d4_active_deck(finger, shape, moment))
+        subprocess.run(["ccx", "-i", "finger"], cwd=tmp, capture_output=True, text=True, timeout=600,
+                       check=True, env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin:/usr/local/bin"})
+        dat = Path(tmp, "finger.dat").read_text()
+    block = re.split(r"displacements \(vx,vy,vz\) for set TIP and time", dat)[-1].split("\n")[1:]
+    u = np.array([[float(v) for v in line.split()[1:4]] for line in block if line.strip()][:len(tip)])
+    face = (points[tip] + u)[:, [0, 2]]
+    normal = np.linalg.svd(face - face.mean(axis=0))[2][-1]
+    normal = normal if normal[0] > 0 else -normal
+    return math.atan2(-normal[1], normal[0]), float(u[:, 0].mean())
 
 
 def _nset(name: str, ids) -> list[str]:
@@ -99,6 +154,7 @@ def rows() -> list[dict]:
     for shape in RESOLUTIONS:
         row = {"shape": shape, "tets": 6 * math.prod(shape)}
         row["ccx"], row["ccx_s"] = ccx_tip_angle(sc.finger, shape, moment)
+        row["ccx_active"], row["stretch_active"] = ccx_active_tip(sc.finger, shape, moment)
         for name in ENGINES:
             if registry.missing(name):
                 row[name] = row[name + "_s"] = None
@@ -115,15 +171,17 @@ def pct(value, reference) -> str:
 
 def table(data: list[dict]) -> str:
     """The Markdown table: angles over the elastica, engine errors against C3D4, total against the elastica."""
-    head = ["mesh (hex x 6 tets)", "tets", "C3D4 θ/θ_el"]
+    head = ["mesh (hex x 6 tets)", "tets", "C3D4 θ/θ_el", "C3D4 active stress θ/θ_el"]
     for name in ENGINES:
         head += [f"{name} θ/θ_el", f"{name} vs C3D4 (engine)", f"{name} vs elastica (element + engine)"]
     lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for r in data:
-        cells = ["x".join(map(str, r["shape"])), str(r["tets"]), f"{r['ccx'] / THETA:.3f}"]
+        cells = ["x".join(map(str, r["shape"])), str(r["tets"]), f"{r['ccx'] / THETA:.3f}",
+                 f"{r['ccx_active'] / THETA:.3f}"]
         for name in ENGINES:
             value = r[name]
-            cells += ["—" if value is None else f"{value / THETA:.3f}", pct(value, r["ccx"]), pct(value, THETA)]
+            cells += ["—" if value is None else f"{value / THETA:.3f}", pct(value, r[REFERENCE.get(name, "ccx")]),
+                      pct(value, THETA)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -149,7 +207,8 @@ def main() -> None:
 
 TEXT = """# Same mesh, every FEM engine
 
-Regenerate: `.venv/bin/python benchmarks/same_mesh.py` (writes this file; about 3 minutes on 2 cores).
+Regenerate: `.venv-genesis/bin/python benchmarks/same_mesh.py` (writes this file; about 15 minutes on 2
+cores; with `.venv/bin/python` the genesis_fem columns are — ).
 
 The default finger (E 3 MPa, nu 0.45), gravity off, a constant moment M = {moment:.4g} mN·m whose
 elastica (M L / EI, a circular arc) turns the tip by θ_el = {theta} rad. Every engine loads the one
@@ -158,8 +217,12 @@ at each resolution: the same nodes and the same linear tetrahedra. CalculiX solv
 equilibrium on it with C3D4 elements (NLGEOM, the tip face a rigid body carrying M); pybullet_fem
 (Neo-Hookean, explicit) and drake_fem (linear corotated, implicit, dt 5 ms) step 0.6 s, critically
 damped, with M as a couple on a rigid cap fixed to the tip-face nodes, and report the settled angle.
+genesis_fem (stable Neo-Hookean, explicit, cfl 0.5) carries M as Genesis's muscle active stress, a
+nominal stress along x linear in each tet's centroid height; its C3D4 reference is the same load
+("C3D4 active stress": the eigenstrain (1, -nu, -nu) T with T linear in z, the tip face free).
 
-- **vs C3D4 (engine):** the engine's angle over the C3D4 static angle on the same mesh, minus 1: what
+- **vs C3D4 (engine):** the engine's angle over the C3D4 static angle on the same mesh under the same
+  load, minus 1: what
   the engine adds to the element (its material law, its clamp and cap constraints, its time step).
 - **vs elastica (element + engine):** over θ_el, minus 1: what a user sees in the benchmark's rows.
 
