@@ -214,9 +214,18 @@ class FingerLoads:
         self.contact_now = np.zeros(3)
         self.k_drag = physics.drag_factor(sc) if self.fluid else 0.0
         self.normal = np.zeros_like(rod.velocity_collection)  # (3, n + 1) face normals of this step's nodes
-        self.couple = np.zeros((3, self.n))  # (3, n) Munk couple per element, local frame [N*m]
         if self.fluid:
             self.fluid_forces, self.fluid_rates = _compiled(_fluid_forces), _compiled(_fluid_rates)
+            self._load_kernels(rod)
+
+    def _load_kernels(self, rod) -> None:
+        """Compile (or load from numba's cache) the fluid kernels now, at build, on scratch copies of
+        the rod's arrays: the first step's ~0.1 s would otherwise count as stepping time."""
+        vel = rod.velocity_collection.copy()
+        self.fluid_forces(rod.position_collection.copy(), vel, rod.director_collection.copy(), self.weight,
+                          self.node_len, self.k_drag, self.m_a, self.dl, vel.copy(), vel.copy(), vel.copy(),
+                          rod.external_torques.copy())
+        self.fluid_rates(vel, vel.copy(), vel.copy(), self.added_ratio)
 
     def _kelvin_voigt(self, rod) -> np.ndarray:
         """Implicit-Euler update matrix of the in-plane spins omega[1, 1:] under c dkappa/dt, (n-1, n-1).
@@ -252,7 +261,7 @@ class FingerLoads:
         force = rod.external_forces
         if self.fluid:
             self.fluid_forces(pos, vel, rod.director_collection, self.weight, self.node_len, self.k_drag,
-                              self.m_a, self.dl, self.v_before, self.normal, force, self.couple)
+                              self.m_a, self.dl, self.v_before, self.normal, force, rod.external_torques)
         else:
             force += self.weight
         if self.boxes:
@@ -265,8 +274,6 @@ class FingerLoads:
     def apply_torques(self, rod, time) -> None:
         moment = self.actuation.moment(float(time), self.tip_theta(rod))
         rod.external_torques[1, -1] -= moment  # curl toward -z: negative about d2 = -y
-        if self.fluid and self.m_a:
-            rod.external_torques += self.couple  # computed with the forces, from the same state
 
     def _contact(self, pos, vel) -> np.ndarray:
         """Penalty contact of the rod as a capsule (radius h/2) with the boxes in x–z [N], (3, n + 1).
@@ -343,9 +350,9 @@ class FingerLoads:
         return self.contact_force_sum / self.contact_time
 
 
-def _fluid_forces(pos, vel, d, weight, node_len, k_drag, m_a, dl, v_before, normal, force, couple):
+def _fluid_forces(pos, vel, d, weight, node_len, k_drag, m_a, dl, v_before, normal, force, torque):
     """Under water, per step: weight - buoyancy, drag and the added mass' velocity terms added into
-    `force` [N], (3, n + 1); the Munk couple written into `couple` [N*m], (3, n), local frame; the
+    `force` [N], (3, n + 1); the Munk couple added into `torque` [N*m], (3, n), local frame; the
     nodes' velocities [m/s] and unit face normals (mean d1 of their elements) kept in `v_before` and
     `normal`, (3, n + 1), for `_fluid_rates`. Loop form, compiled with numba.
 
@@ -386,14 +393,14 @@ def _fluid_forces(pos, vel, d, weight, node_len, k_drag, m_a, dl, v_before, norm
             fy += scale * (vt * dy + w * ty)
             fz += scale * (vt * dz + w * tz)
         force[0, j], force[1, j], force[2, j] = fx, fy, fz
-    for k in range(n):
+    for k in range(n if m_a != 0.0 else 0):
         mx, my, mz = 0.5 * (vel[0, k + 1] + vel[0, k]), 0.5 * (vel[1, k + 1] + vel[1, k]), 0.5 * (vel[2, k + 1] + vel[2, k])
         nx, ny, nz = d[0, 0, k], d[0, 1, k], d[0, 2, k]
         tx, ty, tz = d[2, 0, k], d[2, 1, k], d[2, 2, k]
         c = -m_a * dl * (mx * nx + my * ny + mz * nz) * (mx * tx + my * ty + mz * tz)
         wx, wy, wz = c * (ty * nz - tz * ny), c * (tz * nx - tx * nz), c * (tx * ny - ty * nx)
         for i in range(3):
-            couple[i, k] = d[i, 0, k] * wx + d[i, 1, k] * wy + d[i, 2, k] * wz
+            torque[i, k] += d[i, 0, k] * wx + d[i, 1, k] * wy + d[i, 2, k] * wz
 
 
 def _fluid_rates(vel, v_before, normal, added_ratio):
@@ -424,11 +431,9 @@ def _elastica_classes(ea):
             self.target = target
 
         def apply_forces(self, system, time=0.0) -> None:
+            # the torques too: PyElastica calls apply_torques right after, on the same state
             with self.target.outside:
                 self.target.apply_forces(system, time)
-
-        def apply_torques(self, system, time=0.0) -> None:
-            with self.target.outside:
                 self.target.apply_torques(system, time)
 
     class Damper(ea.DamperBase):
