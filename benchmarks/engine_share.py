@@ -2,9 +2,11 @@
 can be stepped bare on the same model (issue 19): `python benchmarks/engine_share.py SCENARIOS BACKEND...`.
 
 SCENARIOS is comma-separated. Prints markdown rows: scenario, backend, wall_s, engine_s [s],
-engine_share, steps, adapter/bare. The chain backends are run 3 times (best wall time kept, best
-bare rate), the others once. The bare loop runs as many steps as the adapter on the built model:
-MuJoCo from its reset state with the last loads frozen, Bullet and Chipmunk from the final state.
+engine_share, steps, adapter/bare. The fast backends (REPEATED) are run 3 times (best wall time
+kept, best bare rate), the others once. The bare loop runs as many steps as the adapter on the built model:
+MuJoCo from its reset state with the last loads frozen, Bullet and Chipmunk from the final state,
+PyElastica's PositionVerlet on a new straight rod of the same section, elements and dt with its clamp
+only (no forcing or damper: in water too, the bare engine has no fluid).
 """
 import sys
 import time
@@ -12,7 +14,7 @@ import time
 from trhbench.backends.base import Unsupported
 from trhbench.simulate import Session, output_times
 
-REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk")  # fast: best of 3 against noise
+REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk", "pyelastica")  # fast: best of 3 against noise
 
 
 def bare_rate(name, b, n):
@@ -35,6 +37,14 @@ def bare_rate(name, b, n):
         t0 = time.perf_counter()
         for _ in range(n):
             step(dt)
+    elif name == "pyelastica":
+        import elastica as ea
+        from pyelastica_convergence import bare_simulator
+
+        sim, step, t, dt = bare_simulator(b), ea.PositionVerlet().step, 0.0, b.dt
+        t0 = time.perf_counter()
+        for _ in range(n):
+            t = step(sim, t, dt)
     else:
         return None
     return n / (time.perf_counter() - t0)
