@@ -137,11 +137,11 @@ def batches(cases: list[Case], size: int | None, workers: int = 1) -> list[list[
 
 def _batch_size(backend: str, size: int | None) -> int:
     """Cases a batch of this backend may hold: 1 where its engine is not installed (skipped rows)."""
-    if (size or 0) == 1 or registry.missing(backend):
-        return 1
-    if size is not None:
-        return size
     try:
+        if size == 1 or registry.missing(backend):
+            return 1
+        if size is not None:
+            return size
         return AUTO_BATCH if getattr(registry.load_class(backend), "batch_safe", False) else 1
     except Exception:  # a backend module that does not import: each of its cases gets its own row
         return 1
@@ -237,10 +237,14 @@ def iter_batch(cases: list[Case], live: Live | None = None, fork: bool | None = 
 def _batch_records(cases: list[Case], live: Live, fork: bool | None):
     """Yield (k, record) as the batch's worker reports; return (first unreported k, its timeout raw
     dict or None) once the worker has ended."""
+    try:
+        jobs = [_job(c) for c in cases]
+    except Exception:  # e.g. a scenario file gone: each case then gets its own row
+        return 0, None
     with tempfile.TemporaryDirectory(prefix="trhbench-batch-") as tmp:
         inp, out, err = Path(tmp, "batch.json"), Path(tmp, "out"), Path(tmp, "stderr.txt")
         out.mkdir()
-        inp.write_text(json.dumps({"batch": [_job(c) for c in cases]}))
+        inp.write_text(json.dumps({"batch": jobs}))
         since = time.time()  # wall clock, as the result files' mtimes: when the worker began each case
         proc = _Worker((str(inp), str(out), str(err)), live, _can_fork() if fork is None else fork)
         try:
