@@ -5,7 +5,9 @@ toward -z, i.e. clockwise, so the Exudyn rotation and curvature are minus the be
 angle and curvature. The pneumatic moment is a rest curvature kappa0 = -M / EI on every element,
 set from `model.Actuation(scenario).moment(t, theta)` before each step (dynamic) or solved
 consistently with the tip angle (static). Contact: Exudyn's GeneralContact between spheres of
-radius thickness / 2 on the beam nodes and the triangles of each box.
+radius thickness / 2 on the beam nodes and the triangles of each box; with ancf elements also a small
+circle in each box corner against the cable's two faces (ObjectContactFrictionCircleCable2D), so that
+a box edge between two node spheres meets the finger's face instead of the spheres' sides.
 """
 from __future__ import annotations
 
@@ -20,6 +22,11 @@ from trhbench.fields import Choice, Integer, Quantity
 STIFFNESS = (0, 1, -2)  # dimension of N/m
 THETA_TOL = 1e-9  # (rad) consistency of the static tip angle with the actuator moment it was solved at
 MAX_SPLITS = 8  # a failed static load step is halved at most this many times (1/256 of an output step)
+EDGE_RADIUS = 0.05  # corner rounding of a box edge against the cable's faces, as a fraction of the thickness
+EDGE_SEGMENTS = 4  # linear contact segments per element face that a box edge touches
+# stick stiffness of an edge over its normal stiffness: at 1 (and dt = 1 ms) an edge on a segment joint
+# flipped its friction every output (F_x +-0.003 N, F_z +-15 %); at 0.1 it holds (docs/backends/exudyn.md)
+EDGE_STICK = 0.1
 FIRST_LOAD_STEPS = 20  # load steps of the first static solve, which applies gravity and buoyancy
 
 
@@ -76,6 +83,7 @@ class ExudynBeam(Backend):
             self.mbs.SetPreStepUserFunction(self.adapter_callback(self._pre_step))  # actuator update: adapter time
         self.mbs.Assemble()
         self._index_coordinates()
+        self._update_edges()
         self.sim = self._simulation_settings()
         if not self.static:
             self.solver = exu.MainSolverImplicitSecondOrder()
@@ -167,7 +175,7 @@ class ExudynBeam(Backend):
         """GeneralContact: node spheres (radius thickness / 2) against the triangles of each box."""
         from exudyn.itemInterface import MarkerBodyRigid, MarkerNodePosition, MarkerNodeRigid, ObjectGround
 
-        self.contact = None
+        self.contact, self.edge_clamps = None, []
         boxes = physics.in_plane_boxes(self.scenario)
         if len(boxes) < len(self.scenario.obstacles):
             self.notes.append("obstacles beside the finger's width (in y) cannot touch it and are left out")
@@ -192,12 +200,80 @@ class ExudynBeam(Backend):
         gc.SetSearchTreeBox(pMin=lo, pMax=hi)
         gc.SetSearchTreeCellSize(numberOfCells=[16, 16, 1])
         self.contact = gc
+        if self.ancf:
+            self._add_edge_contact(boxes, k)
         if f.length / self.settings["n_elements"] > f.thickness:
             self.notes.append("node spacing exceeds the thickness: a box edge can pass between two contact "
-                              "spheres (use n_elements >= length / thickness)")
+                              "spheres (use n_elements >= length / thickness; ancf's edge circles catch it "
+                              "only while the contact is stable for dt)")
         self.notes.append(f"contact: GeneralContact, spheres of radius h/2 on the {len(self.nodes) - 1} free "
                           f"nodes vs box triangles, penalty {k:g} N/m each side; friction regularised "
                           f"below {gc.frictionProportionalZone:g} m/s")
+
+    def _add_edge_contact(self, boxes, k: float) -> None:
+        """Box edges against the cable's two faces (ObjectContactFrictionCircleCable2D): a small circle
+        rounds each corner of each box's x–z section, so an edge between two node spheres still meets
+        the finger's face. Each circle sits on a body fixed by three constraints, whose reactions give
+        its contact force. Stiffness k / 2 per segment: finger and box in series, as for the spheres."""
+        from exudyn.itemInterface import (MarkerBodyCable2DShape, NodeGenericData,
+                                          ObjectContactFrictionCircleCable2D as Contact,
+                                          VObjectContactFrictionCircleCable2D as VContact)
+
+        h, n = self.scenario.finger.thickness, EDGE_SEGMENTS
+        faces = [(i, self.mbs.AddMarker(MarkerBodyCable2DShape(bodyNumber=e, numberOfSegments=n,
+                                                               verticalOffset=side * h / 2)))
+                 for i, e in enumerate(self.elements) for side in (-1, 1)]
+        pairs = []  # (contact object, element index, corner x, corner z)
+        for ob in boxes:
+            r = min(EDGE_RADIUS * h, (ob.x_hi - ob.x_lo) / 4, (ob.z_hi - ob.z_lo) / 4)  # circles apart
+            for x, z in _box_corners(ob, r):
+                circle = self._fixed_circle(x, z)
+                for element, face in faces:
+                    data = self.mbs.AddNode(NodeGenericData(initialCoordinates=[0.1] * n + [-2] * n + [0.0] * n,
+                                                            numberOfDataCoordinates=3 * n))  # open, state unknown
+                    pairs.append((self.mbs.AddObject(Contact(
+                        markerNumbers=[circle, face], nodeNumber=data, numberOfContactSegments=n,
+                        contactStiffness=k / 2, frictionStiffness=EDGE_STICK * k / 2,
+                        frictionCoefficient=ob.friction, circleRadius=r, visualization=VContact(show=False))),
+                                  element, x, z))
+        objects, elements, x, z = zip(*pairs)
+        # an element farther than its length plus the thickness from a corner cannot touch it within a step
+        self.edges = dict(objects=objects, elements=np.array(elements), corners=np.column_stack([x, z]),
+                          reach=self.scenario.finger.length / len(self.elements) + h,
+                          active=np.ones(len(pairs), bool))
+        self.notes.append(f"box edges: circles of radius {EDGE_RADIUS:g} h in each box corner against the ANCF "
+                          f"faces (ObjectContactFrictionCircleCable2D, {n} segments per element face, penalty "
+                          f"{k / 2:g} N/m per segment, stick stiffness {EDGE_STICK:g} of it, then Coulomb slip)")
+
+    def _update_edges(self) -> bool:
+        """Switch on the edge contacts of the elements near each corner and off the others (they cost
+        Newton time); True when one was switched on."""
+        if not self.edge_clamps:
+            return False
+        e, q = self.edges, self._coordinates()
+        x, z = q[self.ix], q[self.iy]
+        middle = np.column_stack([x[:-1] + x[1:], z[:-1] + z[1:]])[e["elements"]] / 2
+        near = np.hypot(*(middle - e["corners"]).T) < e["reach"]
+        for i in np.flatnonzero(near != e["active"]):
+            self.mbs.SetObjectParameter(e["objects"][i], "activeConnector", bool(near[i]))
+        switched_on = bool(np.any(near & ~e["active"]))
+        e["active"] = near
+        return switched_on
+
+    def _fixed_circle(self, x: float, z: float) -> int:
+        """A rigid marker at (x, z) on a body held by three coordinate constraints; returns the marker
+        and keeps the (x, z) constraints, whose forces are the corner's contact force."""
+        from exudyn.itemInterface import (CoordinateConstraint, MarkerBodyRigid, MarkerNodeCoordinate,
+                                          NodePointGround, NodeRigidBody2D, ObjectRigidBody2D)
+
+        node = self.mbs.AddNode(NodeRigidBody2D(referenceCoordinates=[x, z, 0.0]))
+        body = self.mbs.AddObject(ObjectRigidBody2D(nodeNumber=node, mass=1.0, inertia=1.0))
+        ground = self.mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.mbs.AddNode(NodePointGround()),
+                                                         coordinate=0))
+        held = [self.mbs.AddObject(CoordinateConstraint(markerNumbers=[
+            ground, self.mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=node, coordinate=c))])) for c in range(3)]
+        self.edge_clamps.append(held[:2])
+        return self.mbs.AddMarker(MarkerBodyRigid(bodyNumber=body))
 
     def _index_coordinates(self) -> None:
         """ODE2 indices of the nodes' x, y and (rotation or slope) coordinates, shape (n_nodes,)."""
@@ -263,6 +339,7 @@ class ExudynBeam(Backend):
         """Before each dynamic step: the actuator moment from the current tip angle."""
         try:
             self._set_rest_curvature(self.act.moment(t, self._tip_angle()))
+            self._update_edges()
         except Exception as exc:  # kept so that advance() re-raises it instead of Exudyn's wrapper
             self.error = exc
             return False
@@ -344,14 +421,17 @@ class ExudynBeam(Backend):
     def _solve_static_from_current(self) -> None:
         """One static solve from the current state; the first one ramps the loads (gravity) in steps
         so that a contact met on the way is found rather than jumped over."""
-        state = self.mbs.systemData.GetSystemState()
-        self.mbs.systemData.SetSystemState(systemStateList=state, configuration=self.exu.ConfigurationType.Initial)
         st = self.sim.staticSolver
-        first = not self.loads_applied
-        st.useLoadFactor, st.numberOfLoadSteps = first, FIRST_LOAD_STEPS if first else 1
-        with self.engine:
-            self.mbs.SolveStatic(self.sim, storeSolver=False)
-        self.loads_applied = True
+        for _ in range(3):  # again while the solve reached a box corner whose edge contacts were off
+            state = self.mbs.systemData.GetSystemState()
+            self.mbs.systemData.SetSystemState(systemStateList=state, configuration=self.exu.ConfigurationType.Initial)
+            first = not self.loads_applied
+            st.useLoadFactor, st.numberOfLoadSteps = first, FIRST_LOAD_STEPS if first else 1
+            with self.engine:
+                self.mbs.SolveStatic(self.sim, storeSolver=False)
+            self.loads_applied = True
+            if not self._update_edges():
+                break
 
     def _restore(self, state, theta: float, tip_last: float) -> None:
         """Back to a saved state and tip angle; the rest curvature is re-set on the next solve."""
@@ -371,9 +451,15 @@ class ExudynBeam(Backend):
         if self.contact is None:
             return None
         forces = self.contact.GetSystemODE2RhsContactForces(copy=True)
-        if forces.size == 0:
-            return np.zeros(3)
-        return -np.array([forces[self.ix].sum(), 0.0, forces[self.iy].sum()])
+        total = np.zeros(3) if forces.size == 0 else -np.array([forces[self.ix].sum(), 0.0, forces[self.iy].sum()])
+        return total + self._edge_force()
+
+    def _edge_force(self) -> np.ndarray:
+        """Force of the finger on the box corners [N], world (x, y, z): the constraints' reactions."""
+        force = self.exu.OutputVariableType.Force
+        x, z = (sum(self.mbs.GetObjectOutput(held[c], force) for held in self.edge_clamps) for c in (0, 1))
+        # the static solver's multipliers have the other sign (measured: 0.0531 N both ways, opposite signs)
+        return (-1.0 if self.static else 1.0) * np.array([x, 0.0, z], float)
 
     @property
     def node_angles_rad(self) -> np.ndarray:
@@ -493,6 +579,11 @@ def _shear_stiffness(finger) -> float:
 def _box_rectangle(box):
     """A physics.Box's section in the x–z plane as (lower corner, upper corner), each shape (2,) [m]."""
     return np.array([box.x_lo, box.z_lo]), np.array([box.x_hi, box.z_hi])
+
+
+def _box_corners(box, r: float):
+    """Centres [m] of circles of radius r rounding the four corners of the box's x–z section (inset by r)."""
+    return [(x, z) for x in (box.x_lo + r, box.x_hi - r) for z in (box.z_lo + r, box.z_hi - r)]
 
 
 def _box_mesh(box):
