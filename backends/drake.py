@@ -28,6 +28,10 @@ FINGER_FRICTION = 1e6  # Drake combines mu as 2 a b / (a + b): finger 1e6 with b
 # box hydroelastic modulus as a multiple of the finger's E: 100 E kicked the propped tip off the box
 # (13 N impulses, the tip bouncing 26 mm); 1 E held it within 13 um and read R within 2.2 %
 CONTACT_MODULUS = 1.0
+# Drake's box pressure is the modulus times depth / (half the box's smallest side), so a narrow box is stiffer
+# per depth: its gradient is capped at the one above (20 mm box, 6 mm finger: 0.6 E / h). At 1 E a 2 mm knife
+# edge (6 E / h) read the propped reaction +37 % at dt = 5 ms; capped, -2.1 % on 20x1x2 (docs/backends/drake.md)
+MAX_GRADIENT = 0.6  # (E / h, h the finger's thickness)
 DISSIPATION = 10.0  # (s/m) Hunt-Crossley dissipation of the boxes
 RELAXATION_S = 0.01  # (s) SAP's linear dissipation time scale of the boxes' contacts
 DRAG_WHY = ("Drake's ForceDensityField sees positions only, no velocities, and nodal forces cannot be set "
@@ -152,7 +156,7 @@ class DrakeFem(Backend):
             props = ProximityProperties()
             AddContactMaterial(DISSIPATION, None, _friction(ob.friction / 2), props)  # with FINGER_FRICTION: mu
             props.AddProperty("material", "relaxation_time", RELAXATION_S)
-            AddCompliantHydroelasticProperties(min(ob.size) / 4, CONTACT_MODULUS * f.youngs_modulus, props)
+            AddCompliantHydroelasticProperties(min(ob.size) / 4, _box_modulus(ob, f), props)
             self.plant.RegisterCollisionGeometry(self.plant.world_body(), RigidTransform(list(ob.position)),
                                                  Box(*ob.size), f"obstacle{i}", props)
 
@@ -235,6 +239,13 @@ class DrakeFem(Backend):
     def close(self) -> None:
         self.simulator = self.context = self.plant_context = None
         self.diagram = self.plant = self.scene_graph = None
+
+
+def _box_modulus(box, finger) -> float:
+    """Hydroelastic modulus [Pa] of a box: CONTACT_MODULUS x E, less where its pressure gradient (modulus
+    over half its smallest side) would exceed MAX_GRADIENT x E / h."""
+    half = min(box.size) / 2
+    return CONTACT_MODULUS * finger.youngs_modulus * min(1.0, MAX_GRADIENT * half / finger.thickness)
 
 
 def _friction(mu: float):
