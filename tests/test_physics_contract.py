@@ -6,7 +6,9 @@
     prop reaction R = 3 M / (2 a) under a tip moment, w (6 L^2 - 4 L a + a^2) / (8 a) under its net
     weight w per length (3 w L / 8 at a = L), a the contact's distance from the clamp;
 (c) unshipped: an extensor in a custom fluid with tilted gravity and two boxes, unlike every shipped
-    scenario, gives finite output (or the backend refuses it with `Unsupported` and a reason).
+    scenario, gives finite output (or the backend refuses it with `Unsupported` and a reason);
+(d) propped_friction: (b) on a knife edge with friction 0.3 under a non-default finger, away from the
+    tip: the reaction 3 M / (2 a) still, within the Coulomb cone about the finger's tilted normal.
 
 TOLERANCES holds, per backend, the cases (scenario, coarse settings) and the bounds; the values are
 those the engine's own test files asserted before this contract replaced their copies. A backend
@@ -49,10 +51,12 @@ def _slope() -> float:
     return 1.05 * abs(model.net_weight_per_length(sc)[2]) * sc.finger.length**3 / (48 * sc.finger.bending_stiffness)
 
 
-def scenario(finger=None, moment="0 N*m", zeta=None, duration=0.3, interval=0.05, load="moment", box=None):
+def scenario(finger=None, moment="0 N*m", zeta=None, duration=0.3, interval=0.05, load="moment", box=None,
+             friction=0.0):
     """A constant_moment case, gravity off unless load = "weight" (then the moment is 0).
 
     moment : a quantity string, a schedule table, or (function of the finger, ramp time [s]).
+    friction : Coulomb coefficient of the box.
     """
     finger_lines = "".join(f"{k} = {v}\n" for k, v in (finger or {}).items())
     if zeta is not None:
@@ -71,7 +75,7 @@ def scenario(finger=None, moment="0 N*m", zeta=None, duration=0.3, interval=0.05
     body += f"[environment]\ngravity = {gravity}\n"
     if box:
         size, position = box
-        body += f"[[obstacles]]\nsize = {list(size)}\nposition = {list(position)}\nfriction = 0.0\n".replace("'", '"')
+        body += f"[[obstacles]]\nsize = {list(size)}\nposition = {list(position)}\nfriction = {friction}\n".replace("'", '"')
     return make(body, duration=f"{duration} s", interval=f"{interval} s")
 
 
@@ -86,9 +90,30 @@ SLOPE = _slope()
 #   error of the centreline's discrete curvature against theta / L)
 # propped: force (relative error of -F_z), contact (range of a [m from the clamp], default L),
 #   tangential (|F_x|, |F_y| over |F_z|), tip_held (|z_tip| [m])
+# propped_friction: the keys of propped on `knife` (tangential: the Coulomb cone); marks: pytest marks
 # unshipped: unsupported (regex of the refusal) or note (text a note must contain)
 BOX_13 = (("40 mm", "40 mm", "20 mm"), ("115 mm", "0 mm", "-13.001 mm"))  # top 1 um under the finger
 BOX_8 = (("10 mm", "40 mm", "10 mm"), ("105 mm", "0 mm", "-8.001 mm"))  # edge where the tip rounds off
+
+
+KNIFE_BOX = (("2 mm", "40 mm", "10 mm"), ("72.5 mm", "0 mm", "-7.501 mm"))  # top 1 um under a 5 mm finger
+
+
+def knife(duration=0.6, zeta=1.0, finger=(), box=KNIFE_BOX, **kw) -> dict:
+    """Scenario keywords of (d): a 2 mm edge at a = 72.5 mm, its top 1 um under an 80 mm x 5 mm finger.
+
+    Not the default 100 mm x 6 mm finger, which every setting was chosen on; the edge lies between the
+    nodes of the 16- and 8-element beams below (5 and 10 mm apart). The moment, ramped over 0.1 s,
+    would sink the free tip M L^2 / (2 EI) = 2.6 mm: small deflection. Coulomb slip at the finger's
+    face (h / 2 under its axis) adds the couple mu R h / 2, so R is 1 / (1 + 3 mu h / (4 a)), 1.5 %,
+    under 3 M / (2 a) where the face slides; within the 3 % bound.
+    """
+    finger = {"length": '"80 mm"', "thickness": '"5 mm"', **dict(finger)}
+    return dict(finger=finger, moment=ramp("0.5 mN*m", 0.1, 1.0), box=box, friction=0.3, duration=duration,
+                zeta=zeta, **kw)
+
+
+KNIFE_CONTACT = (0.0715, 0.0735)  # (m) the edge's extent from the clamp
 
 TOLERANCES = {
     "analytic": {
@@ -96,11 +121,14 @@ TOLERANCES = {
         # measured 1.7e-4 under 3 M / (2 L): the elastica's own departure from small deflection
         "propped": [dict(settings={}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=1.0, interval=0.5),
                          force=1e-3, tangential=1e-9)],
+        # refused: "friction at a box edge or corner is not modelled by the reference"
+        "propped_friction": [],
         "unshipped": dict(settings={}),  # the reference now resolves Coulomb friction
     },
     "lagrangian": {  # dynamic: settled after 2 s
         "arc": [dict(settings={}, scenario=dict(moment="5 mN*m", duration=2.0, interval=0.1), tip=1e-6, shape=1e-6)],
         "propped": [],  # no contact: refused in (c)
+        "propped_friction": [],  # no contact
         "unshipped": dict(settings={}, unsupported="no contact"),
     },
     "mujoco_rod": {
@@ -108,6 +136,10 @@ TOLERANCES = {
                      tip=0.01, tip_position=0.02, curvature=0.03)],
         "propped": [dict(settings={"n_elements": 8}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=2.0, interval=0.01),
                          force=0.02, tangential=6e-8)],  # 1e-9 N over the largest |F_z| the force bound admits
+        # measured -F_z +25.4 % over R at the edge's near end (+28.9 % at its far end), |F_x| / |F_z| 0.15,
+        # |F_y| / |F_z| 0.02
+        "propped_friction": [dict(settings={"n_elements": 8}, force=0.03, scenario=knife(duration=1.0),
+                                  marks=[pytest.mark.xfail(strict=False, reason="measured +25 %: being fixed")])],
         "unshipped": dict(quick=True),
     },
     "mujoco_chain": {
@@ -115,15 +147,23 @@ TOLERANCES = {
                      tip=1e-3, tip_position=0.02, curvature=0.01)],
         "propped": [dict(settings={"n_links": 10}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=2.0, interval=0.01),
                          force=0.02, tangential=6e-8)],
+        # measured +0.1 % over R at the edge's far end (the finger rests there), |F_x| / |F_z| 0.013
+        "propped_friction": [dict(settings={"n_links": 10}, force=0.03, scenario=knife(duration=1.0))],
         "unshipped": dict(quick=True),
     },
     "exudyn_beam": {
         "arc": [dict(settings={"element": e, "solver": s, "n_elements": 16}, tip=tol, tip_position=max(tol, 1e-3),
                      scenario=dict(moment=ramp("12 mN*m", 0.3, 1.0), duration=1.0))
                 for e, s, tol in (("ancf", "static", 1e-4), ("beam2d", "static", 1e-4), ("ancf", "dynamic", 5e-3))],
-        "propped": [dict(settings={"solver": "static", "n_elements": 16}, force=0.01, tangential=0.0099,
+        # the finger rests on the box's edge at 97 mm, not on its tip (the analytic reference: -0.05339 N, and
+        # F_x / F_z 0.024 from the tilted normal); measured -0.6 % of that, -5.1 % with node spheres alone
+        "propped": [dict(settings={"solver": "static", "n_elements": 16}, force=0.01, tangential=SLOPE,
+                         contact=(0.097, 0.1),
                          scenario=dict(load="weight", duration=0.02, interval=0.01,
                                        box=(("20 mm", "40 mm", "20 mm"), ("107 mm", "0 mm", "-13 mm"))))],
+        # dynamic (statics has no friction); measured -1.4 % at the edge's far end, the friction couple
+        # (frictionless +0.1 %), |F_x| / |F_z| 0.316 (slipping); with node spheres alone it was -25 %
+        "propped_friction": [dict(settings={}, force=0.03, scenario=knife())],
         "unshipped": dict(quick=True),
     },
     "pybullet_chain": {
@@ -133,6 +173,8 @@ TOLERANCES = {
                          scenario=dict(moment="1 mN*m", duration=0.5, zeta=1.0,
                                        box=(("20 mm", "40 mm", "20 mm"), ("105 mm", "0 mm", "-13 mm"))))
                     for dt in (1e-3, 2e-3)],
+        # measured +0.3 % at the edge's far end, |F_x| / |F_z| 0.16
+        "propped_friction": [dict(settings={"links": 10, "dt": 1e-3}, force=0.03, scenario=knife())],
         "unshipped": dict(quick=True),
     },
     "pybullet_fem": {
@@ -143,6 +185,10 @@ TOLERANCES = {
                          tip_held=1e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
                                                       box=(("2.5 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13.3 mm"))))
                     for load in ("moment", "weight")],
+        # measured: no contact force with friction (the backend's note says why)
+        "propped_friction": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.03,
+                                  scenario=knife(),
+                                  marks=[pytest.mark.xfail(strict=False, reason="measured no contact force: being fixed")])],
         "unshipped": dict(quick=True, unsupported="drag and added mass"),
     },
     "drake_fem": {
@@ -153,6 +199,10 @@ TOLERANCES = {
                          tip_held=5e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
                                                       box=BOX_13))
                     for load in ("moment", "weight")],
+        # measured -2.1 % at the edge's far end (10 x 1 x 1 hexahedra: -6.4 %, locking; 40 x 1 x 4: -1.2 %),
+        # |F_x| / |F_z| 0.30, |F_y| / |F_z| 0.026 (the Kuhn mesh is not symmetric in y)
+        "propped_friction": [dict(settings={"elements_length": 20, "elements_thickness": 2}, force=0.03,
+                                  scenario=knife())],
         "unshipped": dict(quick=True, unsupported="drag and added mass"),
     },
     "taichi_mpm": {
@@ -164,6 +214,9 @@ TOLERANCES = {
                          scenario=dict(finger=dict(length=0.06, thickness=0.006), zeta=0.5, duration=0.25,
                                        interval=0.01, moment=(sink_moment(0.003), 0.05),
                                        box=(("20 mm", "40 mm", "20 mm"), ("65 mm", "0 mm", "-13 mm"))))],
+        # measured -F_z 47 % under R, |F_x| / |F_z| 12 (a 2 mm edge is 1.2 cells wide at dx = h / 3)
+        "propped_friction": [dict(settings={"cells_per_thickness": 3}, force=0.03, scenario=knife(),
+                                  marks=[pytest.mark.xfail(strict=False, reason="measured -47 %: being fixed")])],
         "unshipped": dict(settings={"cells_per_thickness": 3}, note="drag"),
     },
     "pymunk": {
@@ -171,6 +224,8 @@ TOLERANCES = {
                      tip=2e-3, radial=2e-3)],
         "propped": [dict(settings={"n_links": 20}, force=0.03, tangential=SLOPE,
                          scenario=dict(load="weight", box=BOX_8, duration=0.5, interval=0.02, zeta=1.0))],
+        # measured -1.6 % at the edge's far end, |F_x| / |F_z| 0.315
+        "propped_friction": [dict(settings={"n_links": 20}, force=0.03, scenario=knife())],
         "unshipped": dict(settings={"n_links": 8, "dt": 2e-3}, note="outside the finger's width"),
     },
     "pyelastica": {
@@ -178,6 +233,8 @@ TOLERANCES = {
                      tip=3e-3, radial=3e-3)],
         "propped": [dict(settings={"n_elements": 16}, force=0.03, tangential=SLOPE,
                          scenario=dict(load="weight", box=BOX_8, duration=0.3, zeta=1.0))],
+        # measured -0.4 % at the edge's far end, |F_x| / |F_z| 0.014
+        "propped_friction": [dict(settings={"n_elements": 16}, force=0.03, scenario=knife())],
         "unshipped": dict(settings={"n_elements": 8}, note="outside the finger's width"),
     },
     "calculix": {
@@ -190,6 +247,10 @@ TOLERANCES = {
                          scenario=dict(load="weight", duration=1.0, finger=dict(poisson_ratio=0.0),
                                        box=(("20 mm", "40 mm", "20 mm"), ("109 mm", "0 mm", "-13 mm"))))
                     for tip in ("square", "rounded")],
+        # measured +0.3 % at the edge's far end, |F_x| / |F_z| 0.300
+        "propped_friction": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2,
+                                            "solve_times": 1}, force=0.03,
+                                  scenario=knife(duration=1.0, finger={"poisson_ratio": 0.0}))],
         "unshipped": dict(quick=True),
     },
 }
@@ -224,6 +285,7 @@ def cases(check: str):
         for i, case in enumerate(entries if isinstance(entries, list) else [entries]):
             lacking = registry.missing(name)
             marks = [pytest.mark.skip(reason=f"not installed: {', '.join(lacking)}")] if lacking else []
+            marks += case.get("marks", []) if isinstance(case, dict) else []
             out.append(pytest.param(name, case, id=f"{name}-{i}", marks=marks))
     return out
 
@@ -239,6 +301,8 @@ def arrays(frame: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def test_every_backend_has_an_entry():
     assert set(registry.BUILTIN) <= set(TOLERANCES), "add the new backend's cases to TOLERANCES"
+    for name, entry in TOLERANCES.items():  # a check without a key would pass by having no case
+        assert {"arc", "propped", "propped_friction", "unshipped"} <= set(entry), name
 
 
 @pytest.mark.parametrize("name, case", cases("arc"))
@@ -283,6 +347,26 @@ def test_propped_cantilever_reaction(name, case):
     assert max(abs(force[0]), abs(force[1])) <= case["tangential"] * abs(force[2])
     if "tip_held" in case:
         assert abs(last["z_m"][-1]) < case["tip_held"], "the support holds the tip"
+
+
+def friction_cone(sc, mu: float, a: float) -> float:
+    """Largest |F_t| / |F_n| [1] of a Coulomb contact whose normal is tilted by 1.1 x the propped
+    finger's slope M a / (4 EI) at a [m]."""
+    slope = math.tan(1.1 * model.Actuation(sc).moment(sc.simulation.duration, 0.0) * a
+                     / (4 * sc.finger.bending_stiffness))
+    return (mu + slope) / (1 - mu * slope)
+
+
+@pytest.mark.parametrize("name, case", cases("propped_friction"))
+def test_propped_reaction_on_a_frictional_knife_edge(name, case):
+    sc = scenario(**case["scenario"])
+    last = run(name, case, sc).final
+    near, far = case.get("contact", KNIFE_CONTACT)
+    assert last["contact_force_n"] is not None, "the backend reports the contact force"
+    force = np.asarray(last["contact_force_n"], float)
+    assert (1 - case["force"]) * prop_reaction(sc, far) < -force[2] < (1 + case["force"]) * prop_reaction(sc, near)
+    bound = case.get("tangential", friction_cone(sc, sc.obstacles[0].friction, far))
+    assert max(abs(force[0]), abs(force[1])) <= bound * abs(force[2])
 
 
 @pytest.mark.parametrize("name, case", cases("unshipped"))
