@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/pybullet_convergence.py            # a few minutes
     .venv/bin/python benchmarks/pybullet_convergence.py --quick    # smaller sweep, no doc written
     .venv/bin/python benchmarks/pybullet_convergence.py --replot   # redraw the plot from the saved rows
+    .venv/bin/python benchmarks/pybullet_convergence.py --adapter  # only the adapter against bare loops (~1 min)
 
 Chain: errors against the elastica reference (`model.equilibrium` at the final time) of the three
 shipped scenarios for 5-80 links, and a time-step sweep; FEM: a uniform moment against the circular
@@ -107,36 +108,94 @@ def chain_dt(scenarios, n, dts) -> list[dict]:
     return rows
 
 
-def bare_loops(n: int, dt: float, steps: int) -> dict:
-    """Steps/s of the adapter and of two bare loops on the same chain (fold_inflation, n links).
+def _timed_chain():
+    """PybulletChain with perf_counter totals [s] of its torque computation (trhbench's physics:
+    implicit spring-damper, weight, fluid loads, held contacts) and of its state and contact reads."""
+    from trhbench.backends.pybullet import PybulletChain
 
-    bare step: stepSimulation only, torques set once; SoMo loop: read joint states, explicit spring
-    torques, set torques, step (what a minimal torque-controlled chain needs each step).
+    class Timed(PybulletChain):
+        def build(self):
+            super().build()
+            self.physics_s = self.reads_s = 0.0
+
+        def _torques(self, t):
+            t0 = time.perf_counter()
+            tau = super()._torques(t)
+            self.physics_s += time.perf_counter() - t0
+            return tau
+
+        def _read_state(self):
+            t0 = time.perf_counter()
+            super()._read_state()
+            self.reads_s += time.perf_counter() - t0
+
+        def _read_contacts(self):
+            t0 = time.perf_counter()
+            super()._read_contacts()
+            self.reads_s += time.perf_counter() - t0
+
+    return Timed
+
+
+def bare_loops(n: int, dt: float, steps: int, scenario: str = "fold_inflation", blocks: int = 7) -> dict:
+    """Steps/s of the adapter and of two bare loops on the same chain (n links), each the best of
+    `blocks` interleaved blocks of `steps` steps, and the adapter's step split into its parts [us].
+
+    bare step: stepSimulation only, on a second copy of the chain set to the adapter's moving state
+    before each block (Bullet's step costs about 1.5 times more moving than at rest), zero torques; SoMo
+    loop: read joint states, explicit spring torques, set torques, step (what a minimal
+    torque-controlled chain needs each step). The parts come from a second adapter run whose
+    torque computation and reads are timed (`_timed_chain`).
     """
-    sc = spec.load(spec.resolve("fold_inflation"))
-    with common.session("pybullet_chain", sc, {"links": n, "dt": dt}) as run:
-        return _bare_loops(run, n, steps * dt, steps)
+    sc = spec.load(spec.resolve(scenario))
+    with common.session("pybullet_chain", sc, {"links": n, "dt": dt}) as run, \
+            common.session("pybullet_chain", sc, {"links": n, "dt": dt}) as rest:
+        row = _bare_loops(run, rest.backend, n, steps, blocks)
+    with common.session("pybullet_chain", sc, {"links": n, "dt": dt}, _timed_chain()) as run:
+        run.step_to(0.2, observe=False)
+        b, tr = run.backend, run.trace
+        w0, e0, p0, r0, k0 = tr.wall_s, tr.engine_s, b.physics_s, b.reads_s, tr.steps
+        run.step_to(0.2 + blocks * steps * dt, observe=False)
+        k = (tr.steps - k0) / 1e6  # per step, in us
+        parts = {"step_us": (tr.engine_s - e0) / k, "physics_us": (b.physics_s - p0) / k,
+                 "reads_us": (b.reads_s - r0) / k}
+        parts["rest_us"] = (tr.wall_s - w0) / k - sum(parts.values())
+    return {"scenario": scenario, **row, **parts}
 
 
-def _bare_loops(run, n: int, until: float, steps: int) -> dict:
-    """bare_loops on a built Session: the adapter to `until` [s], then the two bare loops."""
-    b = run.backend
-    p, cid, body, joints = b.p, b.cid, b.body, b.joints
-    run.step_to(until, observe=False)
-    adapter = steps / run.trace.wall_s
+def _copy_state(chain, q, v) -> None:
+    """Set a PybulletChain's joint angles q [rad] and rates v [rad/s]."""
+    for j, (angle, rate) in enumerate(zip(q, v)):
+        chain.p.resetJointState(chain.body, j, float(angle), float(rate), physicsClientId=chain.cid)
+
+
+def _bare_loops(run, rest, n: int, steps: int, blocks: int) -> dict:
+    """bare_loops on built Sessions: the adapter `run` from t = 0.2 s in blocks of `steps`, alternated
+    with the two bare loops on the second chain `rest` (a Backend), each started from the adapter's state."""
+    b, dt = run.backend, run.backend.step_s
+    p, cid, body, joints = rest.p, rest.cid, rest.body, rest.joints
     p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=[0.0] * n, physicsClientId=cid)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        p.stepSimulation(physicsClientId=cid)
-    bare = steps / (time.perf_counter() - t0)
-    k, m = b.k_joint, 0.01 * b.k_joint
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        q = np.array([s[0] for s in p.getJointStates(body, joints, physicsClientId=cid)])
-        p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=(m - k * q).tolist(), physicsClientId=cid)
-        p.stepSimulation(physicsClientId=cid)
-    somo = steps / (time.perf_counter() - t0)
-    return {"links": n, "adapter": adapter, "bare": bare, "somo": somo}
+    k, m = rest.k_joint, 0.01 * rest.k_joint
+    run.step_to(0.2, observe=False)
+    adapter, bare, somo = [], [], []
+    for _ in range(blocks):
+        wall = run.trace.wall_s
+        run.step_to(run.t + steps * dt, observe=False)
+        adapter.append(steps / (run.trace.wall_s - wall))
+        _copy_state(rest, b.q, b.v)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            p.stepSimulation(physicsClientId=cid)
+        bare.append(steps / (time.perf_counter() - t0))
+        _copy_state(rest, b.q, b.v)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            q = np.array([s[0] for s in p.getJointStates(body, joints, physicsClientId=cid)])
+            p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=(m - k * q).tolist(), physicsClientId=cid)
+            p.stepSimulation(physicsClientId=cid)
+        somo.append(steps / (time.perf_counter() - t0))
+        p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=[0.0] * n, physicsClientId=cid)
+    return {"links": n, "adapter": max(adapter), "bare": max(bare), "somo": max(somo)}
 
 
 def fem_meshes(meshes) -> list[dict]:
@@ -291,6 +350,45 @@ CHAIN_COLS = [("scenario", "scenario"), ("links", "links"), ("dt [s]", "dt"), ("
               ("steps/s", "steps_s"), ("real-time factor", "rtf"), ("setup [s]", "setup")]
 
 
+ADAPTER_HEADING = "### pybullet_chain: adapter against bare loops"
+
+
+def adapter_section(bare_rows) -> list[str]:
+    """The doc's section on the adapter's speed against bare loops, with the adapter step's parts."""
+    rows = [{**r, "ratio_bare": r["adapter"] / r["bare"], "ratio_somo": r["adapter"] / r["somo"],
+             "physics_share": r["physics_us"] / r["step_us"]} for r in bare_rows]
+    lines = ["", f"{ADAPTER_HEADING} (steps/s, best of 7 interleaved blocks of 1000 steps in one run)", "",
+             "bare: `stepSimulation` alone on a second copy of the chain, set to the adapter's moving state before each "
+             "block (Bullet's step costs about 1.5 times more moving than at rest), zero torques; SoMo loop: read the joint states, "
+             "explicit springs, set the torques, step (the least a torque-controlled chain needs). The parts of the "
+             "adapter's step [us] come from a second run with the torque computation and the reads timed: Bullet's "
+             "step, the trhbench physics (the joint torques: implicit spring-damper, weight, fluid loads and held "
+             "contacts, which Bullet has no joint springs for), the reads (`getJointStates`, `getContactPoints`) "
+             "and the rest (`setJointMotorControlArray`, the loop).", ""]
+    lines += table(rows, [("scenario", "scenario"), ("links", "links"), ("adapter", "adapter"),
+                          ("bare stepSimulation", "bare"), ("SoMo loop", "somo"), ("adapter / bare", "ratio_bare"),
+                          ("adapter / SoMo loop", "ratio_somo"), ("Bullet step [us]", "step_us"),
+                          ("trhbench physics [us]", "physics_us"), ("reads [us]", "reads_us"), ("rest [us]", "rest_us"),
+                          ("physics / Bullet step", "physics_share")])
+    return lines
+
+
+def adapter_rows() -> list[dict]:
+    """bare_loops over the link counts on fold_inflation, and on the contact and water scenarios at 20."""
+    rows = [bare_loops(n, 1e-3, 1000) for n in (5, 10, 20, 40, 80)]
+    return rows + [bare_loops(20, 1e-3, 1000, name) for name in ("grasp_cube", "underwater_drag")]
+
+
+def rewrite_adapter_section(rows) -> None:
+    """Replace the adapter section of the existing doc (up to the next heading) with new measurements."""
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index(ADAPTER_HEADING)
+    end = text.index("\n#", start)
+    stamp = (f"\n\nRe-measured alone ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, 1-min load "
+             f"{os.getloadavg()[0]:.1f}): `.venv/bin/python benchmarks/pybullet_convergence.py --adapter`.\n")
+    DOC.write_text(text[:start] + "\n".join(adapter_section(rows)[1:]).rstrip() + stamp + text[end:], encoding="utf-8")
+
+
 def write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_rows, fem_ref, fem_bare_rows,
               elapsed) -> None:
     import pybullet  # noqa: F401 (version below)
@@ -308,11 +406,7 @@ def write_doc(links_rows, dt_rows, bare_rows, fem_arc_rows, fem_scen_rows, fem_r
     lines += table(links_rows, CHAIN_COLS)
     lines += ["", "### pybullet_chain: time step", ""]
     lines += table(dt_rows, CHAIN_COLS)
-    lines += ["", "### pybullet_chain: adapter against bare loops (fold_inflation, steps/s in one run)", ""]
-    lines += table([{**r, "ratio_bare": r["adapter"] / r["bare"], "ratio_somo": r["adapter"] / r["somo"]} for r in bare_rows],
-                   [("links", "links"), ("adapter", "adapter"), ("bare stepSimulation", "bare"),
-                    ("SoMo loop (read, explicit springs, set, step)", "somo"), ("adapter / bare", "ratio_bare"),
-                    ("adapter / SoMo loop", "ratio_somo")])
+    lines += adapter_section(bare_rows)
     lines += ["", "### pybullet_fem: uniform moment M = 17 mN*m (arc M L / EI = 90.2 deg), no gravity, damping ratio 1", ""]
     lines += table(fem_arc_rows, [("mesh (hexahedra x 6 tets)", "mesh"), ("tets", "tets"), ("nu", "nu"), ("cfl", "cfl"),
                                   ("dt [s]", "dt"), ("tip angle / arc", "ratio"), ("tip angle err [%]", "tip_angle"),
@@ -341,7 +435,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sweep, print only")
     ap.add_argument("--replot", action="store_true", help=f"redraw {PLOT.name} from {ROWS.name}, run nothing")
+    ap.add_argument("--adapter", action="store_true", help="re-measure only the adapter against bare loops, in the doc")
     args = ap.parse_args()
+    if args.adapter:
+        rewrite_adapter_section(adapter_rows())
+        return
     if args.replot:
         write_plot(**json.loads(ROWS.read_text(encoding="utf-8")))
         return
@@ -349,14 +447,14 @@ def main() -> None:
     names = ["fold_inflation", "grasp_cube", "underwater_drag"]
     if args.quick:
         chain_links(names[:1], [5, 10], 1e-3)
-        print(bare_loops(10, 1e-3, 300))
+        print(bare_loops(10, 1e-3, 300, blocks=2))
         fem_meshes([(5, 1, 1)])
         fem_arc([((5, 1, 1), 0.5, 0.45)])
         return
     links_rows = chain_links(names, [5, 10, 20, 40, 80], 1e-3)
     links_rows += chain_links(["grasp_cube"], [80], 5e-4)  # the tip impact needs a shorter step on 1.25 mm links
     dt_rows = chain_dt(names, 10, [5e-4, 1e-3, 2e-3, 5e-3])
-    bare_rows = [bare_loops(n, 1e-3, 1000) for n in (5, 10, 20, 40, 80)]
+    bare_rows = adapter_rows()
     fem_arc_rows = fem_arc([(m, 0.5, 0.45) for m in FEM_MESHES] + [((10, 1, 1), c, 0.45) for c in (0.25, 1.0)]
                            + [((10, 1, 1), 0.5, nu) for nu in (0.3, 0.2)])
     fem_scen_rows = fem_scenarios(names[:2], [((5, 1, 1), 0.5), ((10, 1, 1), 0.5), ((20, 1, 2), 0.5), ((30, 2, 3), 0.5)])

@@ -107,6 +107,16 @@ contact impulses spin the light tip link undamped (the finger folded over the cu
 contact force is the impulse of the finger on the boxes over the last `advance()` divided by its
 duration. Obstacles outside the finger's width are ignored (noted).
 
+**Friction on a knife edge.** Bending the propped finger turns its bottom face over a box edge, so
+the face slides toward the clamp and the friction on the finger, mu N along +x at h/2 under the
+centreline, is a couple h mu N / 2 against the actuator's: small deflection gives
+N = 3M / (2a) / (1 + 3 mu h / (4a)), 1.4 % under 3M/(2a) for h = 5 mm, a = 78 mm, mu = 0.3, 4.7 % for
+h = 10 mm, a = 48 mm. The chain matches it within 0.1–0.6 % (mu 0.3 and 1, h 2–10 mm, 8–40 links,
+`test_knife_edge_prop_carries_the_reaction_less_the_friction_couple`), with |F_x| / |F_z| at mu plus
+the edge normal's tilt; frictionless it is within 0.1 % of 3M/(2a). No case measured here (box 1–3 mm
+wide at 74.5–78.5 mm, moments 0.4–5 mN*m, ramps 0.05–0.3 s, damping ratio 0.2 and 1) read a force
+above 3M/(2a): a reading 9 % high was not reproduced.
+
 **Fluid.** Weight minus buoyancy is the space gravity in air (exact: uniform links) and per-link
 forces in a dense medium (the links' structural mass then must not carry the added mass). Drag is
 the quadratic normal drag of `model.drag_per_length` on each link's local normal velocity
