@@ -253,6 +253,12 @@ TOLERANCES = {
                                   scenario=knife(duration=1.0, finger={"poisson_ratio": 0.0}))],
         "unshipped": dict(quick=True),
     },
+    "genesis_fem": {
+        "arc": [],  # linear tets lock in bending: test_genesis checks the muscle moment against C3D4 on the same mesh
+        "propped": [],  # obstacles are refused (no readable soft contact force): see (c)
+        "propped_friction": [],  # obstacles are refused: see (c)
+        "unshipped": dict(quick=True, unsupported="obstacles"),
+    },
 }
 
 
