@@ -33,7 +33,12 @@ def main(cases=CASES) -> None:
     for tip, nu, (nx, ny, nz) in cases:
         sc = variant(tip, nu)
         ref = reference.static(sc)
-        final = simulate(sc, "calculix", {"elements_length": nx, "elements_width": ny, "elements_thickness": nz}).final
+        try:
+            final = simulate(sc, "calculix", {"elements_length": nx, "elements_width": ny, "elements_thickness": nz}).final
+        except RuntimeError as exc:  # a row, not the end of the study
+            print(f"| {tip} | {nu:g} | {nx}x{ny}x{nz} | failed: {exc} | {ref['tip_angle_deg']:.2f} deg | | | "
+                  f"{ref['contact_force_n']:.4f} N | |", flush=True)
+            continue
         angle, force = math.degrees(final["tip_angle_rad"]), float(np.linalg.norm(final["contact_force_n"]))
         print(f"| {tip} | {nu:g} | {nx}x{ny}x{nz} | {angle:.2f} deg | {ref['tip_angle_deg']:.2f} deg | "
               f"{angle - ref['tip_angle_deg']:+.2f} deg | {force:.4f} N | {ref['contact_force_n']:.4f} N | "
@@ -41,4 +46,4 @@ def main(cases=CASES) -> None:
 
 
 if __name__ == "__main__":
-    main(CASES if len(sys.argv) < 2 else [c for c in CASES if c[0] in sys.argv[1:]])
+    main(CASES if len(sys.argv) < 2 else [c for c in CASES if c[0] in sys.argv[1:]])  # e.g. `square`

@@ -185,10 +185,11 @@ TOLERANCES = {
                          tip_held=1e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
                                                       box=(("2.5 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13.3 mm"))))
                     for load in ("moment", "weight")],
-        # measured: no contact force with friction (the backend's note says why)
+        # unsupported: with friction the held box's reading never settled (0.85-1.49 x 3M/(2L), |F_y| up to
+        # 0.12 |F_z|, measured), so the backend reports no force and its note says why
         "propped_friction": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.03,
                                   scenario=knife(),
-                                  marks=[pytest.mark.xfail(strict=False, reason="measured no contact force: being fixed")])],
+                                  marks=[pytest.mark.xfail(strict=True, reason="contact force unsupported with friction")])],
         "unshipped": dict(quick=True, unsupported="drag and added mass"),
     },
     "drake_fem": {
@@ -242,16 +243,17 @@ TOLERANCES = {
                      scenario=dict(moment="15 mN*m", duration=1.0, finger=dict(poisson_ratio=0.0)),
                      tip=0.01, tip_position=0.01)],  # nu = 0: a solid in pure bending is the beam
         "propped": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2,
-                                   "solve_times": 1, "tip": tip},
+                                   "solve_times": 1},
                          force=0.03, tangential=0.05, contact=(0.099, 0.1),  # on the last 1 mm
-                         scenario=dict(load="weight", duration=1.0, finger=dict(poisson_ratio=0.0),
+                         scenario=dict(load="weight", duration=1.0, finger=dict(poisson_ratio=0.0, tip=f'"{tip}"'),
                                        box=(("20 mm", "40 mm", "20 mm"), ("109 mm", "0 mm", "-13 mm"))))
                     for tip in ("square", "rounded")],
         # measured +0.3 % at the edge's far end, |F_x| / |F_z| 0.300
         "propped_friction": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2,
                                             "solve_times": 1}, force=0.03,
                                   scenario=knife(duration=1.0, finger={"poisson_ratio": 0.0}))],
-        "unshipped": dict(quick=True),
+        # two boxes of different friction against the spec's rounded tip: ccx 2.20 aborts (realloc)
+        "unshipped": dict(quick=True, unsupported="ccx 2.20 aborts"),
     },
     "genesis_fem": {
         "arc": [],  # linear tets lock in bending: test_genesis checks the muscle moment against C3D4 on the same mesh
