@@ -490,6 +490,9 @@ class FluidLoads:
             self.ref[2::4] = 1.0
         self.added = physics.added_mass_per_length(scenario) * share  # (kg) per node
         self.munk = bool(self.added.any())
+        self.k_drag = physics.drag_factor(scenario)
+        self.normal = np.zeros((s.size, 3))  # per node: n_x, n_y, |r'| (1 for beam2d)
+        self.kernels = _compiled(_fluid_normals, _fluid_force, _fluid_blocks)  # None: the NumPy paths below
 
     def _normals(self, q) -> np.ndarray:
         """Unit normals of the nodes, shape (n_nodes, 2)."""
@@ -503,6 +506,12 @@ class FluidLoads:
 
     def force(self, mbs, t, item, q, q_t):
         """Drag on the nodes' translational coordinates [N], shape (size,)."""
+        if self.kernels:
+            normals, force, _ = self.kernels
+            out = np.empty(self.size)
+            normals(np.asarray(q), self.ref, self.per_node, self.normal)
+            force(np.asarray(q_t), self.normal, self.share, self.added, self.k_drag, self.per_node, out)
+            return out
         n = self._normals(q)
         q_t = np.asarray(q_t)
         v = np.column_stack([q_t[0::self.per_node], q_t[1::self.per_node]])
@@ -546,6 +555,8 @@ class FluidLoads:
         d(drag)/d(v) = -2 k |v_n| l_i n n^T per node (k = 1/2 C_D rho b, physics.drag_factor); the slower
         change of the normals with q is left out (it only affects the Newton rate, not the residual).
         """
+        if self.kernels:
+            return self._blocks(q, q_t, self.share, 2 * self.k_drag, f_v, True)
         n = self._normals(q)
         q_t = np.asarray(q_t)
         v_n = q_t[0::self.per_node] * n[:, 0] + q_t[1::self.per_node] * n[:, 1]
@@ -563,7 +574,72 @@ class FluidLoads:
 
     def mass(self, mbs, t, item, q, q_t):
         """Added-mass matrix m_a,i n_i n_i^T on each node's (x, y), shape (size, size) [kg]."""
+        if self.kernels:
+            return self._blocks(q, q_t, self.added, 1.0, 1.0, False)
         return self._node_blocks(self.added, self._normals(q))
+
+    def _blocks(self, q, q_t, weight, factor: float, scale: float, by_speed: bool) -> np.ndarray:
+        """`_node_blocks` through the compiled kernels, shape (size, size)."""
+        normals, _, blocks = self.kernels
+        out = np.zeros((self.size, self.size))
+        normals(np.asarray(q), self.ref, self.per_node, self.normal)
+        blocks(np.asarray(q_t), self.normal, weight, factor, scale, self.per_node, by_speed, out)
+        return out
+
+
+def _fluid_normals(q, ref, per_node, normal):
+    """Unit normal (n_x, n_y) and |r'| (ancf; 1 for beam2d) of each node into `normal`, (n_nodes, 3),
+    from the displacements q and the reference coordinates ref (loop form for numba)."""
+    for i in range(normal.shape[0]):
+        b = i * per_node
+        if per_node == 4:
+            sx, sy = q[b + 2] + ref[b + 2], q[b + 3] + ref[b + 3]
+            size = math.hypot(sx, sy)
+            normal[i, 0], normal[i, 1], normal[i, 2] = -sy / size, sx / size, size
+        else:
+            phi = q[b + 2] + ref[b + 2]
+            normal[i, 0], normal[i, 1], normal[i, 2] = -math.sin(phi), math.cos(phi), 1.0
+
+
+def _fluid_force(q_t, normal, share, added, k_drag, per_node, out):
+    """`FluidLoads.force` in loop form for numba (the same equations): drag and the added mass'
+    velocity terms written into `out` [generalised forces, N or N*m], (size,)."""
+    for i in range(share.size):
+        b = i * per_node
+        nx, ny, size = normal[i, 0], normal[i, 1], normal[i, 2]
+        rate = (q_t[b + 2] * nx + q_t[b + 3] * ny) / size if per_node == 4 else q_t[b + 2]
+        vx, vy = q_t[b], q_t[b + 1]
+        tx, ty = ny, -nx
+        vn, vt = vx * nx + vy * ny, vx * tx + vy * ty
+        drag = -k_drag * abs(vn) * vn * share[i]
+        g = added[i] * rate
+        out[b] = drag * nx + g * (vt * nx + vn * tx)
+        out[b + 1] = drag * ny + g * (vt * ny + vn * ty)
+        couple = -added[i] * vn * vt
+        if per_node == 4:
+            out[b + 2], out[b + 3] = couple * nx / size, couple * ny / size
+        else:
+            out[b + 2] = couple
+
+
+def _fluid_blocks(q_t, normal, weight, factor, scale, per_node, by_speed, out):
+    """w_i n_i n_i^T into each node's (x, y) block of `out`, (size, size), in loop form for numba:
+    w_i = scale factor |v_n,i| weight_i with by_speed (the drag's Jacobian), else weight_i (the added mass)."""
+    for i in range(weight.size):
+        b = i * per_node
+        nx, ny = normal[i, 0], normal[i, 1]
+        w = scale * (factor * abs(q_t[b] * nx + q_t[b + 1] * ny) * weight[i]) if by_speed else weight[i]
+        out[b, b], out[b, b + 1] = w * nx * nx, w * nx * ny
+        out[b + 1, b], out[b + 1, b + 1] = w * ny * nx, w * ny * ny
+
+
+def _compiled(*functions):
+    """`functions` compiled with numba (cached on disk), or None without numba."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    return tuple(numba.njit(cache=True)(f) for f in functions)
 
 
 def _rotary_inertia(finger) -> float:
