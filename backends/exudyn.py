@@ -509,8 +509,8 @@ class FluidLoads:
         if self.kernels:
             normals, force, _ = self.kernels
             out = np.empty(self.size)
-            normals(np.asarray(q), self.ref, self.per_node, self.normal)
-            force(np.asarray(q_t), self.normal, self.share, self.added, self.k_drag, self.per_node, out)
+            normals(self._floats(q), self.ref, self.per_node, self.normal)
+            force(self._floats(q_t), self.normal, self.share, self.added, self.k_drag, self.per_node, out)
             return out
         n = self._normals(q)
         q_t = np.asarray(q_t)
@@ -582,9 +582,13 @@ class FluidLoads:
         """`_node_blocks` through the compiled kernels, shape (size, size)."""
         normals, _, blocks = self.kernels
         out = np.zeros((self.size, self.size))
-        normals(np.asarray(q), self.ref, self.per_node, self.normal)
-        blocks(np.asarray(q_t), self.normal, weight, factor, scale, self.per_node, by_speed, out)
+        normals(self._floats(q), self.ref, self.per_node, self.normal)
+        blocks(self._floats(q_t), self.normal, weight, factor, scale, self.per_node, by_speed, out)
         return out
+
+    def _floats(self, values) -> np.ndarray:
+        """Exudyn's coordinate list as a float array, shape (size,): fromiter takes half asarray's time."""
+        return np.fromiter(values, np.float64, self.size)
 
 
 def _fluid_normals(q, ref, per_node, normal):
