@@ -493,6 +493,9 @@ class FluidLoads:
         self.k_drag = physics.drag_factor(scenario)
         self.normal = np.zeros((s.size, 3))  # per node: n_x, n_y, |r'| (1 for beam2d)
         self.kernels = _compiled(_fluid_normals, _fluid_force, _fluid_blocks)  # None: the NumPy paths below
+        if self.kernels:  # compiled (or loaded from numba's cache) now: ~0.1 s each, else stepping time
+            self.force(None, 0.0, 0, self.ref * 0, self.ref * 0)
+            self._blocks(self.ref * 0, self.ref * 0, self.added, 1.0, 1.0, False)
 
     def _normals(self, q) -> np.ndarray:
         """Unit normals of the nodes, shape (n_nodes, 2)."""
