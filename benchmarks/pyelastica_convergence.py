@@ -193,42 +193,62 @@ def scenarios(lines):
     lines.append("")
 
 
-def bare_simulator(b):
-    """The same rod (section, clamp) in a PyElastica simulator with no forcing or damper."""
+def bare_simulator(b, hooks: bool = False):
+    """The same rod (section, clamp) in a PyElastica simulator with no forcing or damper, or with
+    `hooks` a do-nothing forcing class and damper: what PyElastica's own calls of them cost."""
     import elastica as ea
 
-    class Bare(ea.BaseSystemCollection, ea.Constraints):
+    class Bare(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
         pass
+
+    class NoDamping(ea.DamperBase):
+        def dampen_rates(self, system, time) -> None:
+            pass
 
     sim = Bare()
     rod = b.straight_rod()
     sim.append(rod)
     sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
+    if hooks:
+        sim.add_forcing_to(rod).using(ea.NoForces)
+        sim.dampen(rod).using(NoDamping)
     sim.finalize()
     return sim
 
 
-def adapter_vs_bare(lines):
+def step_rates(sims, dt: float, n_steps: int = 200, repeats: int = 15) -> list[float]:
+    """PositionVerlet steps per CPU second of each simulator [1/s], the best of `repeats` runs of
+    n_steps each, interleaved. CPU time of this thread: the cores are shared with other jobs, whose
+    time slices a wall clock would count."""
     import elastica as ea
 
-    sc = spec.load(spec.resolve("fold_inflation"))
+    step, best = ea.PositionVerlet().step, [math.inf] * len(sims)
+    for _ in range(repeats):
+        for i, sim in enumerate(sims):
+            t, t0 = 0.3, time.thread_time()
+            for _ in range(n_steps):
+                t = step(sim, t, dt)
+            best[i] = min(best[i], (time.thread_time() - t0) / n_steps)
+    return [1 / b for b in best]
+
+
+def adapter_vs_bare(lines):
     rows = []
-    for n in (20, 40, 80):
-        with session(sc, {"n_elements": n}) as run:
+    for name, n in (("fold_inflation", 20), ("fold_inflation", 40), ("fold_inflation", 80),
+                    ("underwater_drag", 20), ("underwater_release", 20)):
+        with session(spec.load(spec.resolve(name)), {"n_elements": n}) as run:
             b = run.backend
-            run.step_to(0.05, observe=False)
-            bare, stepper, clock = bare_simulator(b), ea.PositionVerlet(), [0.0]
-
-            def bare_step():
-                clock[0] = stepper.step(bare, clock[0], b.dt)
-
-            rows.append((n, *common.adapter_vs_bare(run, b.dt, 1000, bare_step)))
+            run.step_to(0.3, observe=False)  # under water: moving, and pressurised
+            adapter, bare, hooks = step_rates([b.sim, bare_simulator(b), bare_simulator(b, hooks=True)], b.dt)
+            rows.append((name, n, adapter, bare, hooks))
     lines += ["## Adapter against the bare PyElastica step", "",
-              "Same rod (section, clamp, dt), best of 3 × 1000 steps. Bare: PositionVerlet on the rod and its "
-              "clamp only; adapter: plus the actuator couple, weight, Kelvin–Voigt damper (and, where present, "
-              "contact and fluid loads; none in fold_inflation).", "",
-              "| n_elements | adapter steps/s | bare steps/s | adapter / bare |", "|---|---|---|---|"]
-    lines += [f"| {n} | {a:.0f} | {s:.0f} | {a / s:.0%} |" for n, a, s in rows]
+              "Same rod (section, clamp, dt), from t = 0.3 s, steps per CPU second (this thread), best of 15 × 200 steps, interleaved. Bare: PositionVerlet on "
+              "the rod and its clamp only; hooks: plus a do-nothing forcing class and damper (PyElastica's own "
+              "cost of calling any, the ceiling of an adapter that needs them); adapter: the actuator couple, "
+              "weight, Kelvin–Voigt damper and, under water, the fluid kernels in those hooks.", "",
+              "| scenario | n_elements | adapter steps/s | bare steps/s | hooks / bare | adapter / bare |",
+              "|---|---|---|---|---|---|"]
+    lines += [f"| {name} | {n} | {a:.0f} | {s:.0f} | {h / s:.2f} | {a / s:.2f} |" for name, n, a, s, h in rows]
     lines.append("")
 
 
@@ -248,6 +268,11 @@ def header():
 
 
 def main():
+    if sys.argv[1:] == ["adapter"]:  # that section alone, printed
+        lines = []
+        adapter_vs_bare(lines)
+        print("\n".join(lines))
+        return
     lines = header()
     for section in (space_convergence, time_convergence, largest_stable, scenarios, adapter_vs_bare):
         t0 = time.perf_counter()
