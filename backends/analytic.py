@@ -20,6 +20,7 @@ class QuasiStaticElastica(Backend):
     models_buoyancy = models_obstacles = reports_contact_force = True
     models_friction = True  # Coulomb contact on box faces (trhbench.contact), through model.QuasiStatic
     models_square_tip = models_contact_thickness = True  # the reference models both (trhbench.contact)
+    batch_safe = True  # plain Python and SciPy: nothing outlives a case
     models_out_of_plane_gravity = False
     why_not = {"models_out_of_plane_gravity": "the reference is planar"}
 
@@ -62,6 +63,7 @@ class ConstantCurvatureLagrangian(Backend):
     quick_settings = {"rtol": 1e-6}
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_out_of_plane_gravity = False
+    batch_safe = True  # plain Python and SciPy: nothing outlives a case
     why_not = {"models_obstacles": "the constant-curvature model (seed §3.2) has no contact",
                "models_out_of_plane_gravity": "the model is planar"}
 

@@ -125,6 +125,9 @@ class Backend:
     models_square_tip: bool = False
     models_contact_thickness: bool = False
     reports_contact_force: bool | None = None  # net force on the obstacles (else None: no force metrics)
+    # no process-wide engine state: several cases may run one after another in one worker process
+    # (`bench run/sweep --batch`, default batches for such backends); False keeps one process per case
+    batch_safe: bool = False
     why_not: dict = {}
 
     def __init__(self, scenario: Scenario, settings: dict):

@@ -116,8 +116,8 @@ def rollout(args) -> None:
     moment = [b.act.moment(0.0, 0.0) for b in backends]  # constant_moment: the same at every state
     control = np.array([[np.full(b.model.nv, m)] for b, m in zip(backends, moment)])
     t0 = time.perf_counter()
-    for b in backends:
-        b.advance(nstep * b.model.opt.timestep)
+    for s, b in zip(sessions, backends):
+        s.step_to(nstep * b.model.opt.timestep, observe=False)
     adapter = time.perf_counter() - t0
     t0 = time.perf_counter()
     for b in backends:

@@ -87,8 +87,9 @@ def test_a_hang_inside_a_batch_times_out_alone_and_the_rest_run(tmp_path):
 
 
 def test_automatic_batches_only_for_backends_that_declare_batch_safe():
-    cases = [Case("s", "analytic", {"points": n}) for n in (3, 5, 7)]
+    cases = [Case("s", "taichi_mpm", {"cells_per_thickness": n}) for n in (3, 5, 7)]  # Taichi's global runtime
     assert batches(cases, None, 1) == [[0], [1], [2]]
+    assert batches([Case("s", "analytic", {"points": n}) for n in (3, 5, 7)], None, 1) == [[0, 1, 2]]
     if available("mujoco_chain"):
         chain = [Case("s", "mujoco_chain", {"n_links": n}) for n in range(2, 8)]
         assert batches(chain, None, 2) == [[0, 2, 4], [1, 3, 5]]

@@ -1,6 +1,7 @@
 """Command-line pieces shared by `bench run` and `bench sweep`: options, overrides, the run directory."""
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import math
 import os
@@ -29,6 +30,25 @@ def add_execution_options(p, default_workers: int | None) -> None:
                    "(finished records of other cases stay in DIR's results.json)")
     p.add_argument("--force", action="store_true",
                    help="replace the run in --out DIR (its results, report and plots are removed first)")
+    add_batch_option(p)
+
+
+def add_batch_option(p) -> None:
+    """--batch N (cases of one backend per worker process), shared by `bench run` and `bench sweep`."""
+    p.add_argument("--batch", type=batch_size, default=None, metavar="N",
+                   help="cases of one backend per process (default: up to 50 for backends that declare "
+                        "batch_safe, such as MuJoCo; 1 for the others); --batch 1: every case in its own process")
+
+
+def batch_size(text: str) -> int:
+    """--batch N: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of cases >= 1")
+    return value
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -12,7 +12,6 @@ from trhbench import results, spec
 from trhbench.backends import registry
 from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
                                       parse_overrides, run_dir_of)
-from trhbench.commands.sweep import add_batch_option
 from trhbench.execution import INTERRUPTED, execute, unique_cases
 from trhbench.runner import Case
 
@@ -30,7 +29,6 @@ def add_parser(sub) -> None:
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="per-case timeout [s] (default 600)")
     p.add_argument("--strict", action="store_true", help="exit 1 if any case failed or timed out")
     add_execution_options(p, default_workers=None)
-    add_batch_option(p)
     p.add_argument("--sweep", metavar="FILE", help="run the settings grid of a sweep TOML file (see docs/sweeps.md)")
 
 

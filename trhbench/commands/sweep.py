@@ -47,27 +47,6 @@ def add_parser(sub) -> None:
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="per-case timeout [s] (default 600)")
     p.add_argument("--strict", action="store_true", help="exit 1 if any case failed or timed out")
     add_execution_options(p, default_workers=os.cpu_count() or 1)
-    add_batch_option(p)
-
-
-def add_batch_option(p) -> None:
-    """--batch N, shared with `bench run`."""
-    p.add_argument("--batch", type=batch_size, default=None, metavar="N",
-                   help="cases of one backend per process (default: up to 50 for backends that declare "
-                        "batch_safe, such as MuJoCo; 1 for the others); --batch 1: every case in its own process")
-
-
-def batch_size(text: str) -> int:
-    """--batch N: a whole number >= 1."""
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of cases >= 1")
-    return value
 
 
 def parse_grid(items: list[str]) -> dict[str, dict[str, list]]:
