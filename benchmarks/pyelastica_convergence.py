@@ -1,6 +1,7 @@
 """Convergence and speed of the PyElastica rod backend; writes docs/backends/pyelastica.md.
 
     .venv/bin/python benchmarks/pyelastica_convergence.py
+    .venv/bin/python benchmarks/pyelastica_convergence.py adapter [--before REV]  # one section, printed
 
 Measures, on this machine, in one run: tip-angle and tip-position error against the elastica
 reference versus the number of elements (settled constant moment with gravity) and versus the time
@@ -252,6 +253,31 @@ def adapter_vs_bare(lines):
     lines.append("")
 
 
+def before_after(rev: str) -> None:
+    """Print the adapter at git revision `rev` against this one and the bare step, in one run
+    (steps per CPU second at the defaults from t = 0.3 s)."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    source = subprocess.run(["git", "show", f"{rev}:backends/pyelastica.py"], capture_output=True, text=True,
+                            check=True, cwd=DOC.parent.parent.parent).stdout
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
+        f.write(source)
+    loader = importlib.util.spec_from_file_location("pyelastica_before", f.name)
+    old = importlib.util.module_from_spec(loader)
+    loader.loader.exec_module(old)
+    print(f"| scenario | {rev} steps/s | now steps/s | bare steps/s | {rev} / bare | now / bare |\n|---|---|---|---|---|---|")
+    for name in ("fold_inflation", "underwater_drag", "underwater_release"):
+        sc = spec.load(spec.resolve(name))
+        with session(sc, {}, old.PyElasticaRod) as then, session(sc, {}) as now:
+            then.step_to(0.3, observe=False)
+            now.step_to(0.3, observe=False)
+            b = now.backend
+            a, c, s = step_rates([then.backend.sim, b.sim, bare_simulator(b)], b.dt)
+            print(f"| {name} | {a:.0f} | {c:.0f} | {s:.0f} | {a / s:.2f} | {c / s:.2f} |", flush=True)
+
+
 def header():
     from importlib.metadata import version
 
@@ -268,7 +294,9 @@ def header():
 
 
 def main():
-    if sys.argv[1:] == ["adapter"]:  # that section alone, printed
+    if sys.argv[1:2] == ["adapter"]:  # that section alone, printed; or --before REV against REV's adapter
+        if sys.argv[2:3] == ["--before"]:
+            return before_after(sys.argv[3])
         lines = []
         adapter_vs_bare(lines)
         print("\n".join(lines))
