@@ -1,5 +1,7 @@
 """engine_share per backend at the defaults, and the adapter / bare step-rate ratio where the engine
-can be stepped bare on the same model (issue 19): `python benchmarks/engine_share.py SCENARIOS BACKEND...`.
+can be stepped bare on the same model (issue 19): `python benchmarks/engine_share.py SCENARIOS BACKEND...`;
+with `--before REV` first, each backend's file at git revision REV runs beside it, interleaved
+(rows marked REV and now), for a before/after measured in one run.
 
 SCENARIOS is comma-separated. Prints markdown rows: scenario, backend, wall_s, engine_s [s],
 engine_share, steps, adapter/bare. The fast backends (REPEATED) are run 3 times (best wall time
@@ -14,7 +16,7 @@ import time
 from trhbench.backends.base import Unsupported
 from trhbench.simulate import Session, output_times
 
-REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk", "pyelastica")  # fast: best of 3 against noise
+REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk", "pyelastica", "exudyn_beam")  # fast: best of 3 against noise
 
 
 def bare_rate(name, b, n):
@@ -50,31 +52,62 @@ def bare_rate(name, b, n):
     return n / (time.perf_counter() - t0)
 
 
-def measure(scenario: str, name: str):
-    """(fastest Trace, best bare rate [1/s] or None) over the repeats."""
-    best, bare = None, None
+def measure(scenario: str, name: str, classes=(None,)):
+    """Per backend class (None: the registry's), (fastest Trace, best bare rate [1/s] or None) over
+    the repeats, the classes interleaved."""
+    best, bare = [None] * len(classes), [None] * len(classes)
     for _ in range(3 if name in REPEATED else 1):
-        with Session(scenario, name) as run:
-            for t in output_times(run.scenario):
-                run.step_to(float(t))
-            rate = bare_rate(name, run.backend, run.trace.steps)
-        if best is None or run.trace.wall_s < best.wall_s:
-            best = run.trace
-        bare = rate if bare is None else max(bare, rate)
-    return best, bare
+        for i, cls in enumerate(classes):
+            with Session(scenario, name, backend_class=cls) as run:
+                for t in output_times(run.scenario):
+                    run.step_to(float(t))
+                rate = bare_rate(name, run.backend, run.trace.steps)
+            if best[i] is None or run.trace.wall_s < best[i].wall_s:
+                best[i] = run.trace
+            bare[i] = rate if bare[i] is None else max(bare[i], rate)
+    return list(zip(best, bare))
+
+
+def class_at(rev: str, name: str):
+    """The backend class `name` as its file was at git revision `rev`."""
+    import importlib.util
+    import inspect
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from trhbench.backends import registry
+
+    current = registry.load_class(name)
+    path = Path(inspect.getsourcefile(current))
+    root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, check=True,
+                          cwd=path.parent).stdout.strip()
+    source = subprocess.run(["git", "show", f"{rev}:{path.relative_to(root)}"], capture_output=True, text=True,
+                            check=True, cwd=root).stdout
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
+        f.write(source)
+    loader = importlib.util.spec_from_file_location(f"{path.stem}_at_{rev}", f.name)
+    module = importlib.util.module_from_spec(loader)
+    loader.loader.exec_module(module)
+    return getattr(module, current.__name__)
 
 
 def main(argv):
+    before = argv[1] if argv[:1] == ["--before"] else None
+    argv = argv[2:] if before else argv
     for scenario in argv[0].split(","):
         for name in argv[1:]:
+            classes, labels = ((class_at(before, name), None), (f"{name} {before}", f"{name} now")) if before \
+                else ((None,), (name,))
             try:
-                tr, bare = measure(scenario, name)
+                results = measure(scenario, name, classes)
             except Unsupported:
                 print(f"| {scenario} | {name} | unsupported | | | | |", flush=True)
                 continue
-            ratio = f"{tr.steps / tr.wall_s / bare:.2f}" if bare else "-"
-            print(f"| {scenario} | {name} | {tr.wall_s:.3g} | {tr.engine_s:.3g} | {tr.engine_s / tr.wall_s:.2f} | "
-                  f"{tr.steps} | {ratio} |", flush=True)
+            for label, (tr, bare) in zip(labels, results):
+                ratio = f"{tr.steps / tr.wall_s / bare:.2f}" if bare else "-"
+                print(f"| {scenario} | {label} | {tr.wall_s:.3g} | {tr.engine_s:.3g} | "
+                      f"{tr.engine_s / tr.wall_s:.2f} | {tr.steps} | {ratio} |", flush=True)
 
 
 if __name__ == "__main__":
