@@ -23,6 +23,8 @@ from trhbench import model, spec
 from trhbench.backends import registry
 from trhbench.simulate import Session, output_times
 
+from common import write_doc
+
 NAME = "exudyn_beam"
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "exudyn.md"
 ARC = """
@@ -160,7 +162,7 @@ def main() -> None:
     ship = shipped()
     over = overheads()
     DOC.parent.mkdir(parents=True, exist_ok=True)
-    DOC.write_text(render(conv, dyn, steps, ship, over, exudyn.__version__), encoding="utf-8")
+    write_doc(DOC, render(conv, dyn, steps, ship, over, exudyn.__version__))  # keeps the sections other scripts measured
     print(f"wrote {DOC}")
 
 
