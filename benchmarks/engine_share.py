@@ -16,7 +16,8 @@ import time
 from trhbench.backends.base import Unsupported
 from trhbench.simulate import Session, output_times
 
-REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk", "pyelastica", "exudyn_beam")  # fast: best of 3 against noise
+# fast enough to run 3 times: the best of them against the noise of the shared cores
+REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk", "pyelastica", "exudyn_beam")
 
 
 def bare_rate(name, b, n):
