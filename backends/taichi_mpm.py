@@ -19,7 +19,7 @@ from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.fields import Choice, Integer, Quantity
 
-_TAICHI = {}  # the one ti.init of this process: {"want": {"arch", "precision"}, "got": arch obtained}
+_TAICHI = {"generation": 0}  # this process's ti.init: "want" {arch, precision}, "got" arch, "generation"
 MAX_BOXES = 8  # obstacles a compiled kernel holds; more raise Unsupported
 
 
@@ -29,11 +29,12 @@ def _init_taichi(arch: str, precision: str) -> tuple[str, str]:
 
     want = {"arch": arch, "precision": precision}
     note = ""
-    if _TAICHI and _TAICHI["want"] != want:
+    if "want" in _TAICHI and _TAICHI["want"] != want:
         ti.reset()  # invalidates fields of earlier instances: one configuration lives at a time
         note = "taichi re-initialised (arch or precision changed in this process)"
-        _TAICHI.clear()
-    if not _TAICHI:
+        del _TAICHI["want"]
+        _TAICHI["generation"] += 1
+    if "want" not in _TAICHI:
         fp = ti.f64 if precision == "f64" else ti.f32
         ti.init(arch=ti.cuda if arch == "cuda" else ti.cpu, default_fp=fp, log_level=ti.WARN)
         got = ti.lang.impl.current_cfg().arch
@@ -50,9 +51,9 @@ class TaichiMpm(Backend):
     models_obstacles = models_friction = reports_contact_force = True
     why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     settings_schema = {
-        "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2),
+        "cells_per_thickness": Integer(3, "grid cells across the finger thickness (dx = h / n)", ge=2),
         "particles_per_cell": Integer(3, "particles per cell along each axis", ge=1, le=4),
-        "cfl": Quantity(0.5, "time step as a fraction of dx / c_p (c_p the plane-stress P-wave speed)",
+        "cfl": Quantity(0.7, "time step as a fraction of dx / c_p (c_p the plane-stress P-wave speed)",
                         units.NONE, gt=0, le=1),
         "active_layer": Quantity(0.25, "thickness of each of the two active layers as a fraction of the "
                                  "finger thickness", units.NONE, gt=0, le=0.5),
@@ -66,7 +67,8 @@ class TaichiMpm(Backend):
                                "quasi-static scenarios only, 1 = none", units.NONE, ge=1),
         "arch": Choice("cpu", "Taichi backend; cuda falls back to cpu when absent (recorded in notes)",
                        ("cpu", "cuda")),
-        "precision": Choice("f64", "floating-point precision of the fields", ("f32", "f64")),
+        "precision": Choice("auto", "floating-point precision of the fields; auto: f32, but f64 where the "
+                            "fluid loads matter (f32 blew up in underwater_drag)", ("auto", "f32", "f64")),
     }
     quick_settings = {"cells_per_thickness": 2, "cfl": 0.5}
 
@@ -80,9 +82,12 @@ class TaichiMpm(Backend):
     def build(self) -> None:
         sc, st = self.scenario, self.settings
         self._check_supported()
-        arch, note = _init_taichi(st["arch"], st["precision"])
-        self.arch = arch
-        self.notes.append(f"taichi arch {arch} (asked {st['arch']}), {st['precision']}")
+        self.precision = st["precision"]
+        if self.precision == "auto":
+            self.precision = "f64" if sc.fluid_loads_matter else "f32"
+        arch, note = _init_taichi(st["arch"], self.precision)
+        self.arch, self.generation = arch, _TAICHI["generation"]
+        self.notes.append(f"taichi arch {arch} (asked {st['arch']}), {self.precision} (asked {st['precision']})")
         if note:
             self.notes.append(note)
         self.act = model.Actuation(sc)
@@ -216,7 +221,7 @@ class TaichiMpm(Backend):
 
     def _real(self, arr) -> np.ndarray:
         """`arr` in the fields' float type (no precision warnings from Taichi)."""
-        return np.asarray(arr, dtype=np.float64 if self.settings["precision"] == "f64" else np.float32)
+        return np.asarray(arr, dtype=np.float64 if self.precision == "f64" else np.float32)
 
     def _reset_state(self) -> None:
         """Particles at rest, straight; bins, bbox and the first tip angle computed."""
@@ -574,7 +579,15 @@ class TaichiMpm(Backend):
         self._k_step, self._k_reset = k_step, k_reset
 
     # ------------------------------------------------------------------ protocol
+    def _check_alive(self) -> None:
+        """Raise if a later build re-initialised Taichi (other arch or precision): our fields are gone."""
+        if self.generation != _TAICHI["generation"]:
+            raise RuntimeError("this taichi_mpm instance's fields were released when a later build in the same "
+                               "process re-initialised Taichi for another arch or precision; run one "
+                               "configuration per process or rebuild")
+
     def advance(self, t_s: float) -> None:
+        self._check_alive()
         target = int(round(t_s / self.dt))
         if target <= self.t_step:
             return
@@ -602,6 +615,7 @@ class TaichiMpm(Backend):
                                       "particle-steps/s (stepping only)")
 
     def observe(self) -> Observation:
+        self._check_alive()
         c = self.bin_c.to_numpy()
         s = np.concatenate([[0.0], (np.arange(self.n_bins) + 0.5) * self.ds, [self.L]])
         tip = c[-1] + 0.5 * self.ds * np.array([math.cos(self.theta_now), -math.sin(self.theta_now)])
