@@ -107,8 +107,9 @@ def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau,
         response = lhs_inv @ np.ascontiguousarray(rows.T)
         v_end = free.copy()
         if m == 1:
-            impulse = -(rows[0] @ free) / (rows[0] @ response[:, 0])
-            v_end += response[:, 0] * max(impulse, 0.0)
+            column = np.ascontiguousarray(response[:, 0])
+            impulse = -(rows[0] @ free) / (rows[0] @ column)
+            v_end += column * max(impulse, 0.0)
         else:
             active = np.ones(m, dtype=np.bool_)
             while active.any():

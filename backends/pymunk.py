@@ -154,7 +154,8 @@ def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols, contacts, 
             sol[i, col] = e / lhs[i, i]
     qd[:] = sol[:, 0]
     if m_c > 0:  # Signorini–Coulomb impulses by projected Gauss–Seidel, as JointSpace._contact and _pgs
-        w, v0 = g @ sol[:, 1:], g @ sol[:, 0]
+        response = np.ascontiguousarray(sol[:, 1:])
+        w, v0 = g @ response, g @ qd
         slop, bias, dt = contact_params[0], contact_params[1], contact_params[2]
         lam = np.zeros(rows)
         for _ in range(40):
@@ -175,7 +176,7 @@ def _joint_kernel(state, links, rotary, rot_added, qd, out, vel_cols, contacts, 
             if frictional:
                 impulse[0] -= lam[m_c + c] * -contacts[c, 4]
                 impulse[1] -= lam[m_c + c] * contacts[c, 3]
-        qd += sol[:, 1:] @ lam
+        qd += response @ lam
     spin = sum_jy = sum_jx = 0.0
     for k in range(n):
         spin += qd[k]
