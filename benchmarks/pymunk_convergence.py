@@ -140,7 +140,8 @@ costs 1–3 Chipmunk steps (the table's last column); 0.8 of a bare step would l
 one. Against the adapter before it was compiled (numpy solve, per-step buffer copies, contact path
 and fluid loads in numpy), measured side by side in one run (load 7, n = 20 unless said): 2.0x on
 fold_inflation (3.98x at n = 10, 2.1x at 40), 5.1x on grasp_cube, 3.7x on underwater_drag, tip angles
-of the seven shipped scenarios unchanged to 5e-15 rad and contact forces to 1.5e-14 relative.
+of the seven shipped scenarios unchanged to 5e-15 rad and contact forces to 1.5e-14 relative. The compiled calls are cached on disk (numba `cache=True`): the first build after the file changes
+compiles them, 8–17 s of setup at load 7, every later one loads them (0.05 s).
 """
 
 
