@@ -182,8 +182,10 @@ class MujocoRod(_Mujoco):
         tau = f.bending_viscosity / f.bending_stiffness / gain  # stiffness-proportional [s]
         self.notes.append(f"bending damping: flex damping = c/EI / {gain:g} = {tau:.4g} s (gain {ROD_DAMPING_GAIN:g} "
                           "measured by ring-down: the first mode then has the spec's damping ratio)")
+        # elliptic cone: with the pyramidal one a frictional contact across the strip's width locks the
+        # edge twist into a period-2 step chatter at dt 2 ms (+29 % force every other step, measured)
         return f"""<mujoco><option timestep="{s['dt']:.9g}" integrator="discrete" solver="{s['solver']}"
-  gravity="{g}"/>
+  gravity="{g}" cone="elliptic"/>
 <worldbody>{_obstacles_xml(sc, s["dt"])}
 <flexcomp name="rod" type="grid" dim="1" count="{n + 2} 1 1" spacing="{self.l:.9g} {self.l:.9g} {self.l:.9g}"
   pos="{(n - 1) * self.l / 2:.9g} 0 0" radius="{f.collision_radius:.9g}" mass="{f.mass_per_length * self.l * (n + 2):.9g}">

@@ -136,10 +136,10 @@ TOLERANCES = {
                      tip=0.01, tip_position=0.02, curvature=0.03)],
         "propped": [dict(settings={"n_elements": 8}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=2.0, interval=0.01),
                          force=0.02, tangential=6e-8)],  # 1e-9 N over the largest |F_z| the force bound admits
-        # measured -F_z +25.4 % over R at the edge's near end (+28.9 % at its far end), |F_x| / |F_z| 0.15,
-        # |F_y| / |F_z| 0.02
-        "propped_friction": [dict(settings={"n_elements": 8}, force=0.03, scenario=knife(duration=1.0),
-                                  marks=[pytest.mark.xfail(strict=False, reason="measured +25 %: being fixed")])],
+        # measured -F_z -0.8 % under R at the edge's far end (the finger rests there), |F_x| / |F_z| 0.016
+        # (the tilted normal: the soft friction has crept to 0 by 1 s); +29 % every other step with the
+        # pyramidal cone (docs/backends/mujoco.md)
+        "propped_friction": [dict(settings={"n_elements": 8}, force=0.03, scenario=knife(duration=1.0))],
         "unshipped": dict(quick=True),
     },
     "mujoco_chain": {
