@@ -138,3 +138,41 @@ def test_chain_water_loads_of_a_straight_chain_spinning_about_its_first_joint():
         # normal n = (-sin, -cos) = -z and tangent t = +x at phi = 0
         assert b.data.xfrc_applied[:, 2].sum() == pytest.approx(k * w * abs(w) * u**3 / 3, rel=1e-12)
         assert b.data.xfrc_applied[:, 0].sum() == pytest.approx(m_a * w**2 * u**2 / 2, rel=1e-12)
+
+
+KNIFE = """
+[finger]
+length = "80 mm"
+thickness = "5 mm"
+damping_ratio = 1.0
+[actuator]
+model = "constant_moment"
+moment = { times = [0.0, 0.1, 1.0], values = ["0 N*m", "0.5 mN*m", "0.5 mN*m"] }
+[environment]
+gravity = [0, 0, 0]
+[[obstacles]]
+size = ["2 mm", "40 mm", "10 mm"]
+position = ["72.5 mm", "0 mm", "-7.501 mm"]
+friction = 0.3
+[simulation]
+duration = "1 s"
+"""
+
+
+def test_rod_frictional_contact_slides_at_mu_then_holds_steady():
+    """The strip's face slides over a 2 mm edge while the moment ramps (|F_x| / |F_z| = mu, plus the
+    normal's tilt of at most 0.018), and the held force is the same on consecutive steps (with the
+    pyramidal cone the flex's edge twist chattered at period 2 steps, +29 % / -32 %)."""
+    from trhbench.simulate import Session
+
+    with Session(scenario(KNIFE), "mujoco_rod", {"n_elements": 8}) as run:
+        b = run.backend
+        run.step_to(0.08)
+        fx, _, fz = b.contact_force()
+        assert abs(fx / fz) == pytest.approx(0.3, abs=0.02)
+        run.step_to(1.0)
+        forces = []
+        for _ in range(4):
+            run.step_to(b.data.time + b.step_s)
+            forces.append(b.contact_force()[2])
+        assert np.ptp(forces) < 1e-3 * abs(forces[0])
