@@ -233,6 +233,20 @@ def magnitude(metric: Metric, value: float) -> float:
     return -value if metric.better == "higher" else value
 
 
+NOT_REPORTED = "not reported"
+
+
+def cell(record: dict, name: str) -> str:
+    """A record's metric as a table cell: "not reported" for a contact metric the engine could not
+    measure where the reference has a force (its notes say why), so that it does not read as n/a."""
+    metrics = record.get("metrics") or {}
+    value = metrics.get(name)
+    if value is None and name.startswith("contact_") and metrics.get("contact_force_n") is None \
+            and metrics.get("contact_force_ref_n") is not None:
+        return NOT_REPORTED
+    return fmt(name, value)
+
+
 def fmt(name: str, value) -> str:
     """A value in its metric's display format; an em dash for None."""
     if value is None:

@@ -13,3 +13,14 @@ def test_unreferenced_scenario_reports_the_spread_across_engines():
 
 def test_spread_needs_two_answers():
     assert "fewer than two engines" in report.spread([{"status": "ok", "metrics": {"tip_angle_deg": 1.0}}])
+
+
+def test_a_force_the_engine_could_not_measure_reads_not_reported():
+    # the reference has a force, the engine none (its note says why): not an empty "n/a" cell
+    from trhbench.metrics.registry import cell, fmt
+    record = {"status": "ok", "metrics": {"contact_force_n": None, "contact_force_ref_n": 0.1,
+                                          "contact_force_error_pct": None, "tip_angle_error_pct": 1.0}}
+    assert cell(record, "contact_force_error_pct") == "not reported"
+    assert cell(record, "tip_angle_error_pct") == fmt("tip_angle_error_pct", 1.0)
+    free = {"status": "ok", "metrics": {"contact_force_n": None, "contact_force_ref_n": None, "contact_force_error_pct": None}}
+    assert cell(free, "contact_force_error_pct") == "—"  # no contact in the scenario: nothing to report

@@ -9,6 +9,7 @@ import shutil
 from pathlib import Path
 
 from trhbench import report, results
+from trhbench.metrics import registry
 from trhbench.results import atomic_write
 
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
@@ -31,7 +32,9 @@ def _err(record: dict | None, key: str, fmt: str = "{:+.2f}") -> str:
     if record["status"] != "ok":
         return record["status"]
     value = record["metrics"].get(key)
-    return "—" if value is None else fmt.format(value)
+    if value is None:
+        return registry.cell(record, key)  # "not reported" where the engine had no force to give
+    return fmt.format(value)
 
 
 def _table(head: list[str], rows: list[list[str]]) -> list[str]:

@@ -1,11 +1,11 @@
 """Markdown comparison tables of a run: one table per scenario."""
 from __future__ import annotations
 
-from trhbench.metrics.registry import METRIC_NAMES, fmt, table_metrics
+from trhbench.metrics.registry import METRIC_NAMES, cell, table_metrics
 
 
 def _cell(record: dict, key: str) -> str:
-    return fmt(key, (record.get("metrics") or {}).get(key))
+    return cell(record, key)
 
 
 def _extras(record: dict) -> str:
