@@ -43,10 +43,11 @@ class GenesisFem(Backend):
     why_not = {"models_drag": FLUID_WHY, "models_added_mass": FLUID_WHY, "models_obstacles": CONTACT_WHY,
                "models_friction": CONTACT_WHY}
     settings_schema = {
-        "elements_length": Integer(20, "hexahedra along the length (6 tets each)", ge=1),
+        "elements_length": Integer(10, "hexahedra along the length (6 tets each)", ge=1),
         "elements_width": Integer(1, "hexahedra across the width", ge=1),
-        "elements_thickness": Integer(2, "hexahedra through the thickness (linear tets lock in bending: "
-                                      "docs/backends/genesis.md)", ge=1),
+        "elements_thickness": Integer(1, "hexahedra through the thickness; linear tets lock in bending, and "
+                                      "the explicit step shrinks with the layer: 2 costs 2x (docs/backends/genesis.md)",
+                                      ge=1),
         "material": Choice("stable_neohookean", "Genesis's constitutive model (its explicit solver has no "
                            "linear_corotated)", ("stable_neohookean", "linear")),
         "cfl": Quantity(0.5, "explicit time step as a fraction of the smallest tet height over the P-wave speed "

@@ -154,7 +154,7 @@ def rows() -> list[dict]:
     for shape in RESOLUTIONS:
         row = {"shape": shape, "tets": 6 * math.prod(shape)}
         row["ccx"], row["ccx_s"] = ccx_tip_angle(sc.finger, shape, moment)
-        row["ccx_active"], row["stretch_active"] = ccx_active_tip(sc.finger, shape, moment)
+        row["ccx_active"], _ = ccx_active_tip(sc.finger, shape, moment)
         for name in ENGINES:
             if registry.missing(name):
                 row[name] = row[name + "_s"] = None
@@ -222,8 +222,8 @@ nominal stress along x linear in each tet's centroid height; its C3D4 reference 
 ("C3D4 active stress": the eigenstrain (1, -nu, -nu) T with T linear in z, the tip face free).
 
 - **vs C3D4 (engine):** the engine's angle over the C3D4 static angle on the same mesh under the same
-  load, minus 1: what
-  the engine adds to the element (its material law, its clamp and cap constraints, its time step).
+  load, minus 1: what the engine adds to the element (its material law, its clamp and cap
+  constraints, its load path, its time step).
 - **vs elastica (element + engine):** over θ_el, minus 1: what a user sees in the benchmark's rows.
 
 {table}
@@ -243,6 +243,13 @@ over 1 ms, docs/backends/drake.md); the rest, and pybullet's, is not attributed 
 compliance of the clamp and cap anchors is the suspect: both engines clamp and load through
 constraints, CalculiX through fixed dofs and an exact rigid body). The engine softening partly
 cancels the locking, so a row's total error understates the element's.
+
+genesis_fem is loaded differently (Genesis's muscle active stress through the volume, not a couple
+on a rigid cap), and against C3D4 under that same load it is within +1.6 to +2.8 %: the muscle
+carries the intended moment, and the remainder is the stable Neo-Hookean law and the settling (the
+explicit step does not enter: cfl 0.5 and 0.25 agree to 4 digits, docs/backends/genesis.md). The
+same tets bend more under the distributed active stress than under the cap couple (C3D4: 0.094 against
+0.075 of θ_el at 10x1x1), so its total error is not comparable one to one with the other two engines'.
 """
 
 
