@@ -37,6 +37,7 @@ class ExudynBeam(Backend):
     quasi_static, models_out_of_plane_gravity = False, False  # solver = "static" notes its own omissions
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
+    models_contact_thickness = True  # node spheres and edge faces sit finger.collision_radius from the axis
     why_not = {"models_out_of_plane_gravity": "a 2-D beam in the x–z plane cannot bend sideways"}
     settings_schema = {
         "element": Choice("ancf", "ancf: ObjectANCFCable2D (Euler–Bernoulli, cubic, like the elastica "
@@ -172,7 +173,7 @@ class ExudynBeam(Backend):
         self.note_adapter_physics("drag and added mass, in Python user functions Exudyn's solver calls")
 
     def _add_contact(self) -> None:
-        """GeneralContact: node spheres (radius thickness / 2) against the triangles of each box."""
+        """GeneralContact: node spheres (radius finger.collision_radius) against the triangles of each box."""
         from exudyn.itemInterface import MarkerBodyRigid, MarkerNodePosition, MarkerNodeRigid, ObjectGround
 
         self.contact, self.edge_clamps = None, []
@@ -193,7 +194,7 @@ class ExudynBeam(Backend):
                                           triangleList=triangles, staticTriangles=True)
         marker = MarkerNodePosition if self.ancf else MarkerNodeRigid
         for node in self.nodes[1:]:
-            gc.AddSphereWithMarker(self.mbs.AddMarker(marker(nodeNumber=node)), radius=f.thickness / 2,
+            gc.AddSphereWithMarker(self.mbs.AddMarker(marker(nodeNumber=node)), radius=f.collision_radius,
                                    contactStiffness=k, contactDamping=0.0, frictionMaterialIndex=0)
         self.box_extents = [_box_rectangle(b) for b in boxes]
         lo, hi = _search_box(boxes, f.length)
@@ -221,7 +222,7 @@ class ExudynBeam(Backend):
 
         h, n = self.scenario.finger.thickness, EDGE_SEGMENTS
         faces = [(i, self.mbs.AddMarker(MarkerBodyCable2DShape(bodyNumber=e, numberOfSegments=n,
-                                                               verticalOffset=side * h / 2)))
+                                                               verticalOffset=side * self.scenario.finger.collision_radius)))
                  for i, e in enumerate(self.elements) for side in (-1, 1)]
         pairs = []  # (contact object, element index, corner x, corner z)
         for ob in boxes:
