@@ -13,7 +13,8 @@ force: a uniform internal moment, a couple at the free end. Genesis applies the 
 its explicit solver (the implicit Newton-PCG solver's energy, gradient and Hessian leave it out),
 so the step is explicit and CFL-bound. The root-face nodes are held by Genesis's hard vertex
 constraints; explicit FEM has only mass-proportional damping, set so that the first bending mode
-gets the spec's damping ratio.
+gets the spec's damping ratio. Obstacles are fixed rigid boxes, frictionless; Genesis's coupling
+projects the surface nodes' velocities out of them and keeps no contact force, so none is reported.
 """
 from __future__ import annotations
 
@@ -29,8 +30,9 @@ INSTALL = "pip install -e '.[genesis]'"  # not with -c constraints.txt: its pill
 FLOOR_M = -10.0  # (m) Genesis's FEM floor, moved far below the finger (its default z = 0 is the clamp height)
 BETA_1 = 1.8751  # first root of 1 + cos b cosh b = 0: clamped-free first bending mode
 FLUID_WHY = "Genesis's FEM has no fluid model and no public per-node force to apply one; buoyancy is reduced gravity"
-CONTACT_WHY = ("Genesis couples FEM to rigid boxes by velocity projection (LegacyCoupler) with no readable soft "
-               "contact force, and this backend's contact is not yet checked against the propped reference")
+FRICTION_WHY = ("Genesis's FEM-rigid coupling applies friction by projecting surface-node velocities "
+                "(coup_friction), which is not checked against Coulomb friction here")
+CONTACT_FORCE_WHY = "Genesis's FEM-rigid coupling changes velocities and records no contact force"
 
 
 class GenesisFem(Backend):
@@ -38,10 +40,10 @@ class GenesisFem(Backend):
 
     requires = ("genesis",)
     quasi_static, models_drag, models_added_mass, models_buoyancy = False, False, False, True
-    models_obstacles = models_friction = reports_contact_force = False
-    models_out_of_plane_gravity = True
-    why_not = {"models_drag": FLUID_WHY, "models_added_mass": FLUID_WHY, "models_obstacles": CONTACT_WHY,
-               "models_friction": CONTACT_WHY}
+    models_friction = reports_contact_force = False
+    models_obstacles = models_out_of_plane_gravity = True
+    why_not = {"models_drag": FLUID_WHY, "models_added_mass": FLUID_WHY, "models_friction": FRICTION_WHY,
+               "reports_contact_force": CONTACT_FORCE_WHY}
     settings_schema = {
         "elements_length": Integer(10, "hexahedra along the length (6 tets each)", ge=1),
         "elements_width": Integer(1, "hexahedra across the width", ge=1),
@@ -50,6 +52,9 @@ class GenesisFem(Backend):
                                       ge=1),
         "material": Choice("stable_neohookean", "Genesis's constitutive model (its explicit solver has no "
                            "linear_corotated)", ("stable_neohookean", "linear")),
+        "contact_softness": Quantity(1e-5, "Genesis's coupling length of the rigid boxes (coup_softness): the "
+                                     "default 2 mm held a propped tip 0.3 mm above its box, 10 um held it 14 um above",
+                                     units.LENGTH, gt=0),
         "cfl": Quantity(0.5, "explicit time step as a fraction of the smallest tet height over the P-wave speed "
                         "(measured: 0.41 and 0.78 stable, 0.82 and 1.1 diverge)", units.NONE, gt=0, le=1),
     }
@@ -124,6 +129,7 @@ class GenesisFem(Backend):
             show_viewer=False)
         material = gs.materials.FEM.Muscle(E=self.engine_e, nu=self.engine_nu, rho=f.density,
                                            model=self.settings["material"], n_groups=len(self.actu_per_moment))
+        self._add_boxes(gs)
         with _given_mesh(self.points, self.tets):
             self.body = self.scene.add_entity(morph=gs.morphs.Box(pos=(f.length / 2, 0.0, 0.0),
                                                                   size=(f.length, f.width, f.thickness)),
@@ -132,6 +138,13 @@ class GenesisFem(Backend):
         self._check_vertex_order()
         self.body.set_muscle(muscle_group=self.group, muscle_direction=np.tile([1.0, 0.0, 0.0], (len(self.tets), 1)))
         self.body.set_vertex_constraints(np.flatnonzero(self.points[:, 0] <= 1e-12 * f.length))
+
+    def _add_boxes(self, gs) -> None:
+        """Fixed rigid boxes, frictionless (friction is refused before build), coupled to the FEM surface nodes."""
+        for ob in self.scenario.obstacles:
+            material = gs.materials.Rigid(coup_friction=0.0, coup_softness=self.settings["contact_softness"])
+            self.scene.add_entity(gs.morphs.Box(pos=tuple(ob.position), size=tuple(ob.size), fixed=True),
+                                  material=material)
 
     def _check_vertex_order(self) -> None:
         """Genesis must keep the given vertices in order: stations and the clamp are read by index."""
@@ -157,6 +170,10 @@ class GenesisFem(Backend):
                           "ratio on the first bending mode only; not Kelvin–Voigt); Genesis's explicit step divides "
                           "each tet's nodal force by that tet's mass, not the node's lumped mass, so transients "
                           "are faster than the true inertia gives (equilibria are unaffected)")
+        if self.scenario.obstacles:
+            self.notes.append("contact: Genesis projects the velocities of the FEM surface nodes out of fixed rigid "
+                              f"boxes (coup_softness {self.settings['contact_softness']:g} m), on the mesh's square "
+                              f"tip, frictionless; no contact force: {CONTACT_FORCE_WHY}")
 
     # ------------------------------------------------------------------ stepping
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import make
-from test_physics_contract import scenario
+from test_physics_contract import BOX_13, scenario
 from trhbench.backends import registry
 from trhbench.backends.base import unsupported_reason
 from trhbench.simulate import simulate
@@ -56,12 +56,24 @@ def test_muscle_moment_is_a_couple(settled):
     assert trace.final["contact_force_n"] is None
 
 
-def test_fluid_loads_and_obstacles_are_refused_with_the_reason():
+def test_a_box_under_the_tip_holds_it():
+    pytest.importorskip("genesis")
+    # the propped cantilever: the box's top 1 um under the finger, the tip couple pressing it down
+    sc = scenario(moment="5 mN*m", duration=0.3, interval=0.1, zeta=1.0, box=BOX_13)
+    free = scenario(moment="5 mN*m", duration=0.3, interval=0.1, zeta=1.0)
+    held, sag = (simulate(s, "genesis_fem", {}).final for s in (sc, free))
+    assert sag["z_m"][-1] < -2e-3  # free, the tip sinks millimetres
+    assert abs(held["z_m"][-1]) < 5e-5  # measured 14 um above (contact_softness 10 um)
+    assert held["contact_force_n"] is None
+
+
+def test_fluid_loads_and_friction_are_refused_with_the_reason():
     cls = registry.load_class("genesis_fem")
     water = make('[actuator]\nmodel = "constant_moment"\nmoment = "1 mN*m"\n[environment]\nmedium = "fresh_water"\n')
     assert "no fluid model" in unsupported_reason(cls, water)
-    box = scenario(moment="1 mN*m", box=(("20 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13 mm")))
-    assert "contact force" in unsupported_reason(cls, box)
+    box = (("20 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13 mm"))
+    assert unsupported_reason(cls, scenario(moment="1 mN*m", box=box)) is None
+    assert "coup_friction" in unsupported_reason(cls, scenario(moment="1 mN*m", box=box, friction=0.3))
 
 
 def test_missing_extra_names_the_install_command(monkeypatch):
