@@ -257,9 +257,9 @@ TOLERANCES = {
     },
     "genesis_fem": {
         "arc": [],  # linear tets lock in bending: test_genesis checks the muscle moment against C3D4 on the same mesh
-        "propped": [],  # obstacles are refused (no readable soft contact force): see (c)
-        "propped_friction": [],  # obstacles are refused: see (c)
-        "unshipped": dict(quick=True, unsupported="obstacles"),
+        "propped": [],  # no contact force to read (Genesis keeps none): test_genesis checks that the box holds the tip
+        "propped_friction": [],  # friction on the obstacles is refused: see (c)
+        "unshipped": dict(quick=True, unsupported="fluid drag"),
     },
 }
 
