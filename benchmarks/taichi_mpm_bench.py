@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/taichi_mpm_bench.py            # full study (a few minutes)
     .venv/bin/python benchmarks/taichi_mpm_bench.py --quick    # smaller, for a smoke check
+    .venv/bin/python benchmarks/taichi_mpm_bench.py --compare  # old vs new defaults, shipped scenarios
+    .venv/bin/python benchmarks/taichi_mpm_bench.py --gravity  # heavy strip and moment against gravity
 
 Each measurement runs in its own process (Taichi is initialised once per process). Speed is the
 adapter's `advance()` (the actuator moment evaluated in Python every step included) against the plain
@@ -36,6 +38,88 @@ gravity = [0, 0, 0]
 duration = "{duration} s"
 output_interval = "0.01 s"
 """
+
+
+GRAVITY_SPEC = """
+id = "gravity_bench-v1"
+[finger]
+youngs_modulus = {E}
+damping_ratio = 0.5
+[actuator]
+model = "constant_moment"
+moment = {{ times = [0.0, 0.2, 10.0], values = ["0 N*m", "{m} N*m", "{m} N*m"] }}
+[environment]
+gravity = [0, 0, {g}]
+[simulation]
+duration = "0.8 s"
+output_interval = "0.1 s"
+"""
+GRAVITY_CASES = {  # name: (Young's modulus [Pa], gravity z [m/s^2], moment / (EI / L))
+    "heavy sag, qL^3/EI = 4.4": (0.85e6, -9.81, 0.0),
+    "sag, qL^3/EI = 1.25": (3e6, -9.81, 0.0),
+    "moment (90 deg alone) against +z gravity, qL^3/EI = 1.25": (3e6, 9.81, math.pi / 2),
+}
+
+
+def job_gravity(case: str, settings: dict) -> dict:
+    """Final tip sag and angle of a gravity case against the static reference (the elastica)."""
+    from trhbench import reference, spec
+    from trhbench.simulate import output_times
+
+    E, g, m = GRAVITY_CASES[case]
+    probe = spec.from_dict(tomllib.loads(GRAVITY_SPEC.format(E=E, g=g, m=0.0)))
+    moment = m * probe.finger.bending_stiffness / probe.finger.length
+    sc = spec.from_dict(tomllib.loads(GRAVITY_SPEC.format(E=E, g=g, m=moment)))
+    ref = reference.static(sc)
+    with _session(sc, settings) as run:
+        for t in output_times(sc):
+            run.step_to(float(t), observe=False)
+        obs, b = run.backend.observe(), run.backend
+    return {"case": case, "settings": settings, "particles": b.n_particles, "wall_s": run.trace.wall_s,
+            "tip_deg": math.degrees(obs.tip_angle_rad), "ref_deg": ref["tip_angle_deg"],
+            "sag_m": -float(obs.z_m[-1]), "ref_sag_m": -ref["shape"]["z_m"][-1]}
+
+
+GRAVITY_SETTINGS = [{"gradient": "mls", "cells_per_thickness": 4, "cfl": 0.5, "precision": "f64"}, {},
+                    {"cells_per_thickness": 6}, {"particles_per_cell": 4}, {"cfl": 0.2}]
+
+
+def gravity_section(rows: list[dict], command: str) -> list[str]:
+    out = ["<!-- gravity -->", "", "### Gravity: heavy strip and moment against gravity", "",
+           f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on the shared 2-core machine, "
+           f"command `{command}`. Default finger (L = 100 mm, h = 6 mm) but for E, damping ratio 0.5, "
+           "gravity from t = 0, moment ramped over 0.2 s, state at 0.8 s (settled: < 0.2 % from 2 s); "
+           "reference `trhbench.reference.static` (the elastica under its distributed weight). Settings "
+           "not named are the new defaults; the first row of each case is the old defaults.", "",
+           "| case | settings | particles | sag [mm] (reference) | sag error [%] | tip [deg] (reference) | "
+           "tip error [%] |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        tag = ", ".join(f"{k} = {v}" for k, v in r["settings"].items()) or "defaults"
+        out.append(f"| {r['case']} | {tag} | {r['particles']} | {1e3 * r['sag_m']:.2f} ({1e3 * r['ref_sag_m']:.2f}) "
+                   f"| {100 * (r['sag_m'] / r['ref_sag_m'] - 1):+.2f} | {r['tip_deg']:.2f} ({r['ref_deg']:.2f}) "
+                   f"| {100 * (r['tip_deg'] / r['ref_deg'] - 1):+.2f} |")
+    return out + ["", "<!-- /gravity -->"]
+
+
+def gravity_study(quick: bool) -> list[dict]:
+    rows = []
+    for case in GRAVITY_CASES:
+        for settings in GRAVITY_SETTINGS[:2] if quick or not case.startswith("heavy") else GRAVITY_SETTINGS:
+            rows.append(_spawn("gravity", case, settings))
+    return rows
+
+
+def write_section(name: str, lines: list[str]) -> None:
+    """Replace (or insert before the measured part) the doc's <!-- name --> section."""
+    text = DOC.read_text(encoding="utf-8")
+    section = "\n".join(lines)
+    if f"<!-- {name} -->" in text:
+        head, rest = text.split(f"<!-- {name} -->", 1)
+        text = head + section + rest.split(f"<!-- /{name} -->", 1)[1]
+    else:
+        head, rest = text.split("<!-- measured -->", 1)
+        text = head + section + "\n\n<!-- measured -->" + rest
+    DOC.write_text(text, encoding="utf-8")
 
 
 def mpm99_step(n_particles: int):
@@ -209,7 +293,8 @@ def job_accuracy(kind: str, cells: int, precision: str, extra: dict) -> dict:
     ref_force = None
     if sc.obstacles:
         ref_force = [float(f) for f in model.equilibrium(sc, sc.simulation.duration).contact_force]
-    return {"kind": kind, "cells": cells, "ref_force": ref_force, "precision": precision, "extra": extra, "dx_mm": b.dx * 1e3,
+    return {"kind": kind, "cells": cells, "ref_force": ref_force, "precision": precision, "extra": extra, "used_precision": b.precision,
+            "dx_mm": b.dx * 1e3,
             "particles": b.n_particles, "steps": b.steps, "tip_deg": math.degrees(obs.tip_angle_rad),
             "ref_deg": ref, "wall_s": wall, "jit_s": b.jit_s, "force": force,
             "rate": rate}
@@ -240,6 +325,52 @@ def study(quick: bool) -> dict:
     return {"arc": ppc3 + ppc2, "variants": variants, "shipped": shipped, "speed": speed}
 
 
+OLD_DEFAULTS = {"cells_per_thickness": 4, "particles_per_cell": 3, "cfl": 0.5, "gradient": "mls",
+                "precision": "f64"}  # the defaults before the gradient fix and the speed study
+COMPARED = ("fold_inflation", "grasp_cube", "underwater_drag")
+
+
+def compare(scenarios=COMPARED, candidate: dict | None = None) -> list[dict]:
+    """Old and new defaults (updated by `candidate`) on each shipped scenario, alternately in one run
+    (fresh process each)."""
+    from trhbench.backends.taichi_mpm import TaichiMpm
+
+    new = {k: f.default for k, f in TaichiMpm.settings_schema.items() if k in OLD_DEFAULTS} | (candidate or {})
+    rows = []
+    for kind in scenarios:
+        old_r = _spawn("accuracy", kind, OLD_DEFAULTS["cells_per_thickness"], OLD_DEFAULTS["precision"],
+                       {k: v for k, v in OLD_DEFAULTS.items() if k not in ("cells_per_thickness", "precision")})
+        new_r = _spawn("accuracy", kind, new["cells_per_thickness"], new["precision"],
+                       {k: v for k, v in new.items() if k not in ("cells_per_thickness", "precision")})
+        rows.append({"kind": kind, "old": old_r, "new": new_r})
+    return rows
+
+
+def _rtf(r: dict) -> float:
+    """Real-time factor: simulated over stepping wall time (JIT excluded)."""
+    from trhbench import spec
+
+    return spec.load(spec.resolve(r["kind"])).simulation.duration / r["wall_s"]
+
+
+def compare_section(rows: list[dict], command: str) -> list[str]:
+    old = ", ".join(f"{k} = {v}" for k, v in OLD_DEFAULTS.items())
+    new = ", ".join(f"{k} = {v}" for k, v in rows[0]["new"]["extra"].items())
+    out = ["<!-- compare -->", "", "### Old against new defaults, side by side", "",
+           f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on the shared 2-core machine, "
+           f"command `{command}`; each row's two runs back to back, each in its own process. "
+           f"Old: {old}. New: cells_per_thickness = {rows[0]['new']['cells']}, "
+           f"precision = {rows[0]['new']['precision']}, {new}. RTF = simulated time / stepping wall time "
+           "(JIT excluded); the error is the final tip angle's against the static elastica reference.", "",
+           "| scenario | old RTF | new RTF | ratio | old tip error [%] | new tip error [%] | old / new particles "
+           "| new precision |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        o, n = r["old"], r["new"]
+        out.append(f"| {r['kind']} | {_rtf(o):.4f} | {_rtf(n):.4f} | {_rtf(n) / _rtf(o):.2f} | {_err(o):+.2f} | "
+                   f"{_err(n):+.2f} | {o['particles']} / {n['particles']} | {n['used_precision']} |")
+    return out + ["", "<!-- /compare -->"]
+
+
 def _err(r: dict) -> float:
     return 100 * (r["tip_deg"] - r["ref_deg"]) / r["ref_deg"]
 
@@ -250,7 +381,7 @@ def _acc_rows(rows: list[dict]) -> list[str]:
     for r in rows:
         force = "—" if r["force"] is None else (f"({r['force'][0]:.3f}, {r['force'][2]:.3f}) "
                                                 f"(({r['ref_force'][0]:.3f}, {r['ref_force'][2]:.3f}))")
-        tag = "".join(f", {k} = {v}" for k, v in r["extra"].items()) + ("" if r["precision"] == "f64" else ", f32")
+        tag = "".join(f", {k} = {v}" for k, v in r["extra"].items()) + ("" if r.get("used_precision", r["precision"]) == "f64" else ", f32")
         out.append(f"| {r['kind']} | {r['cells']}{tag} | {r['dx_mm']:.2f} | {r['particles']} | {r['steps']} | "
                    f"{r['tip_deg']:.2f} | {r['ref_deg']:.2f} | {_err(r):+.2f} | {force} | {r['wall_s']:.1f} |")
     return out
@@ -287,12 +418,25 @@ def write_doc(res: dict, command: str) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--compare", action="store_true", help="old vs new defaults on shipped scenarios only")
+    ap.add_argument("--gravity", action="store_true", help="the gravity cases only")
+    ap.add_argument("--candidate", help="with --compare: JSON settings replacing new defaults (printed only)")
     ap.add_argument("--job")
     ap.add_argument("args", nargs="?")
     a = ap.parse_args()
     if a.job:
-        fn = {"speed": job_speed, "accuracy": job_accuracy}[a.job]
+        fn = {"speed": job_speed, "accuracy": job_accuracy, "gravity": job_gravity}[a.job]
         print(json.dumps(fn(*json.loads(a.args))))
+        return 0
+    if a.compare:
+        if a.candidate:  # a candidate's table is printed, the doc keeps the defaults' one
+            print("\n".join(compare_section(compare(candidate=json.loads(a.candidate)), "--candidate")))
+            return 0
+        write_section("compare", compare_section(compare(), "benchmarks/taichi_mpm_bench.py --compare"))
+        return 0
+    if a.gravity:
+        command = "benchmarks/taichi_mpm_bench.py --gravity" + (" --quick" if a.quick else "")
+        write_section("gravity", gravity_section(gravity_study(a.quick), command))
         return 0
     res = study(a.quick)
     write_doc(res, "benchmarks/taichi_mpm_bench.py" + (" --quick" if a.quick else ""))

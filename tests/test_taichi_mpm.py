@@ -1,17 +1,25 @@
 """taichi_mpm against independent values: the weight a table carries (a force balance), the step
-count and particle metric, and the refusal of mass scaling in a fluid. The arc, the propped
+count and particle metric, the refusal of mass scaling in a fluid, a heavy strip's sag and a moment
+against gravity (a clamped heavy elastica solved here with solve_bvp), the CUDA path against the
+CPU (where a CUDA device is present) and the clear error after a re-initialisation. The arc, the propped
 cantilever and an unshipped spec are in test_physics_contract.py.
 
-All cases share one ti.init (the backend initialises Taichi once per process) and use coarse grids
-(3 cells across the thickness) so that the file runs in well under a minute.
+Cases share one ti.init where their precision agrees (the backend initialises Taichi once per
+process); the gravity cases run at the default resolution, the others on coarse grids.
 """
+import ctypes
+import json
+import math
+import subprocess
+import sys
 import tomllib
 
+import numpy as np
 import pytest
 
 pytest.importorskip("taichi")
 
-from trhbench import spec  # noqa: E402
+from trhbench import physics, spec  # noqa: E402
 from trhbench.backends.base import Unsupported  # noqa: E402
 from trhbench.simulate import Session, output_times  # noqa: E402
 
@@ -76,3 +84,117 @@ def test_mass_scaling_is_refused_where_fluid_loads_matter():
     session = Session(sc, "taichi_mpm", {"mass_scale": 4.0})
     with pytest.raises(Unsupported, match="mass_scale"):
         session.build()  # not simulate(): Session.close() reads extra_metrics of an unbuilt model
+
+
+def _heavy_elastica(alpha: float, moment: float) -> tuple[float, float]:
+    """Clamped planar elastica under a dead load along -z and a tip moment, solved here with
+    solve_bvp (independent of trhbench.model): EI phi'' = -q cos(phi) (L - s), phi(0) = 0,
+    EI phi'(L) = M, in units of L and EI/L. alpha = q L^3 / EI (negative: load along +z),
+    moment = M L / EI; phi is the tangent angle below +x. Returns (tip angle [rad], tip z / L)."""
+    from scipy.integrate import solve_bvp
+
+    def rhs(s, y):  # y = (phi, phi', z / L)
+        return np.vstack([y[1], -alpha * np.cos(y[0]) * (1 - s), -np.sin(y[0])])
+
+    s = np.linspace(0.0, 1.0, 201)
+    sol = solve_bvp(rhs, lambda a, b: np.array([a[0], b[1] - moment, a[2]]), s, np.zeros((3, s.size)),
+                    tol=1e-9, max_nodes=100000)
+    assert sol.success
+    return float(sol.y[0, -1]), float(sol.y[2, -1])
+
+
+def _settled(scenario_text: str) -> tuple[object, object]:
+    """The scenario and the final observation of a default-resolution run."""
+    sc = spec.from_dict(tomllib.loads(scenario_text))
+    with Session(sc, "taichi_mpm", {}) as run:
+        for t in output_times(sc):
+            run.step_to(t, observe=False)
+        return sc, run.backend.observe()
+
+
+@pytest.mark.xfail(strict=True, reason="measured +6.1 % at the defaults (+5.0 % at 6 cells/h, +3.9 % with 4 "
+                   "particles per cell): particle quadrature and a time-step dependence remain (doc, Gravity)")
+def test_heavy_strip_sags_as_the_elastica():
+    """A soft strip clamped horizontally under its weight, q L^3 / EI = 4.4 (large deflection): the tip
+    sinks within 3 % of the heavy elastica's. Settled: 0.8 s is over two periods of the first mode at
+    damping ratio 0.5 (the tip moves < 0.2 % between 0.8 s and 2 s)."""
+    sc, obs = _settled('id = "heavy-v1"\n[finger]\nyoungs_modulus = 0.85e6\ndamping_ratio = 0.5\n'
+                       '[actuator]\nmodel = "constant_moment"\nmoment = "0 N*m"\n'
+                       '[simulation]\nduration = "0.8 s"\noutput_interval = "0.1 s"\n')
+    f = sc.finger
+    alpha = -physics.net_weight_per_length(sc)[2] * f.length**3 / f.bending_stiffness
+    assert alpha == pytest.approx(4.4, rel=0.01)
+    _, sag = _heavy_elastica(alpha, 0.0)
+    assert obs.z_m[-1] / f.length == pytest.approx(sag, rel=0.03)
+
+
+def test_moment_against_upward_gravity():
+    """The default finger (q L^3 / EI = 1.25) with gravity along +z and a moment that alone would bend
+    it to 90 deg: the tip angle within 3 % of the heavy elastica's."""
+    sc, obs = _settled('id = "uphill-v1"\n[finger]\ndamping_ratio = 0.5\n[actuator]\nmodel = "constant_moment"\n'
+                       'moment = { times = [0.0, 0.2, 1.0], values = ["0 N*m", "0.01696 N*m", "0.01696 N*m"] }\n'
+                       '[environment]\ngravity = [0, 0, 9.81]\n'
+                       '[simulation]\nduration = "0.8 s"\noutput_interval = "0.1 s"\n')
+    f = sc.finger
+    alpha = -physics.net_weight_per_length(sc)[2] * f.length**3 / f.bending_stiffness
+    m = 0.01696 * f.length / f.bending_stiffness
+    assert m == pytest.approx(math.pi / 2, rel=0.01)
+    tip, _ = _heavy_elastica(alpha, m)
+    assert obs.tip_angle_rad == pytest.approx(tip, rel=0.03)
+
+
+def _cuda_devices() -> int:
+    """CUDA devices the driver reports (0 without a driver), asked without initialising Taichi."""
+    try:
+        cuda = ctypes.CDLL("libcuda.so.1")
+    except OSError:
+        return 0
+    count = ctypes.c_int(0)
+    if cuda.cuInit(0) != 0 or cuda.cuDeviceGetCount(ctypes.byref(count)) != 0:
+        return 0
+    return count.value
+
+
+_ARC = _moment_case(0.01, duration=0.1, ramp=0.05)
+_CUDA_RUN = """
+import json, sys, tomllib
+from trhbench import spec
+from trhbench.simulate import Session, output_times
+sc = spec.from_dict(tomllib.loads(sys.argv[1]))
+with Session(sc, "taichi_mpm", {"arch": "cuda", "cells_per_thickness": 3}) as run:
+    for t in output_times(sc):
+        run.step_to(t, observe=False)
+    print(json.dumps({"arch": run.backend.arch, "tip": run.backend.observe().tip_angle_rad}))
+"""
+
+
+@pytest.mark.skipif(not _cuda_devices(), reason="needs a CUDA device; the driver reports none here")
+def test_cuda_path_matches_the_cpu():
+    """On a CUDA device (one particle per thread, atomic P2G) the arc's tip angle equals the CPU's up to
+    the reordered sums' round-off (0.5 %); the arch obtained is cuda, not the silent CPU fallback.
+    The CUDA run is its own process: Taichi holds one arch per process."""
+    text = 'id = "t-v1"\n' + FINGER.format(length=0.05, thickness=0.01, damping=0.5) + _ARC
+    out = subprocess.run([sys.executable, "-c", _CUDA_RUN, text], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    gpu = json.loads(out.stdout.strip().splitlines()[-1])
+    assert gpu["arch"] == "cuda"
+    sc = spec.from_dict(tomllib.loads(text))
+    with Session(sc, "taichi_mpm", {"cells_per_thickness": 3}) as run:
+        for t in output_times(sc):
+            run.step_to(t, observe=False)
+        cpu = run.backend.observe().tip_angle_rad
+    assert gpu["tip"] == pytest.approx(cpu, rel=5e-3)
+
+
+def test_a_second_precision_releases_the_first_model_with_a_clear_error():
+    """Taichi holds one precision per process: building an f64 model after an f32 one re-initialises it,
+    and the first model then refuses to step (instead of reading freed fields)."""
+    sc = spec.from_dict(tomllib.loads('id = "t-v1"\n' + FINGER.format(length=0.03, thickness=0.01, damping=0.5)
+                                      + _moment_case(0.005, duration=0.02, ramp=0.01)))
+    with Session(sc, "taichi_mpm", {"cells_per_thickness": 2, "precision": "f32"}) as first:
+        first.step_to(0.01)
+        with Session(sc, "taichi_mpm", {"cells_per_thickness": 2, "precision": "f64"}) as second:
+            second.step_to(0.01)
+            assert any("re-initialised" in n for n in second.backend.notes)
+        with pytest.raises(RuntimeError, match="re-initialised Taichi"):
+            first.step_to(0.02)
