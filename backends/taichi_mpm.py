@@ -51,9 +51,9 @@ class TaichiMpm(Backend):
     models_obstacles = models_friction = reports_contact_force = True
     why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     settings_schema = {
-        "cells_per_thickness": Integer(3, "grid cells across the finger thickness (dx = h / n)", ge=2),
+        "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2),
         "particles_per_cell": Integer(3, "particles per cell along each axis", ge=1, le=4),
-        "cfl": Quantity(0.7, "time step as a fraction of dx / c_p (c_p the plane-stress P-wave speed)",
+        "cfl": Quantity(0.5, "time step as a fraction of dx / c_p (c_p the plane-stress P-wave speed)",
                         units.NONE, gt=0, le=1),
         "active_layer": Quantity(0.25, "thickness of each of the two active layers as a fraction of the "
                                  "finger thickness", units.NONE, gt=0, le=0.5),
