@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: bench test quick setup system-deps clean check-wheel
+.PHONY: bench test quick setup system-deps clean check-wheel genesis
 
 setup: $(STAMP)
 
@@ -26,6 +26,15 @@ quick: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# the opt-in Genesis backend in its own ~5 GB virtualenv (torch), kept out of `make bench` and CI
+genesis: .venv-genesis/.installed-stamp
+
+.venv-genesis/.installed-stamp: pyproject.toml constraints-genesis.txt
+	$(PYTHON) -m venv .venv-genesis
+	.venv-genesis/bin/python -m pip install --quiet --upgrade pip
+	.venv-genesis/bin/python -m pip install --quiet -c constraints-genesis.txt -e '.[all,genesis,test]'
+	touch $@
 
 check-wheel: setup
 	scripts/check-wheel.sh $(BIN)/python

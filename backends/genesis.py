@@ -26,7 +26,7 @@ from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Choice, Integer, Quantity
 
-INSTALL = "pip install -e '.[genesis]'"  # not with -c constraints.txt: its pillow 13 conflicts (docs/backends/genesis.md)
+INSTALL = "make genesis, or pip install -c constraints-genesis.txt -e '.[genesis]'"  # its own pins: pillow < 12
 FLOOR_M = -10.0  # (m) Genesis's FEM floor, moved far below the finger (its default z = 0 is the clamp height)
 BETA_1 = 1.8751  # first root of 1 + cos b cosh b = 0: clamped-free first bending mode
 FLUID_WHY = "Genesis's FEM has no fluid model and no public per-node force to apply one; buoyancy is reduced gravity"

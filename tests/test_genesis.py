@@ -2,7 +2,7 @@
 of CalculiX C3D4 under the same load on the same tets (engine error), and a couple (no length
 change of the centreline); refused physics and the missing extra are reported with their reasons.
 
-The engine tests are skipped without the opt-in extra (pip install -e '.[genesis]').
+The engine tests are skipped without the opt-in extra (make genesis).
 """
 from __future__ import annotations
 
@@ -80,4 +80,4 @@ def test_missing_extra_names_the_install_command(monkeypatch):
     cls = registry.load_class("genesis_fem")
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "genesis" else real(name, *a))
-    assert any("pip install -e '.[genesis]'" in m for m in registry._missing_requirements(cls))
+    assert any("make genesis" in m and "constraints-genesis.txt" in m for m in registry._missing_requirements(cls))
