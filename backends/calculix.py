@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench import abaqus, model, units
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.base import Backend, Observation
 from trhbench.fields import Choice, Integer, Quantity
 from trhbench.torque import ModelRangeError
 
@@ -53,7 +53,7 @@ class CalculixSolid(Backend):
         "threads": Integer(1, "OMP_NUM_THREADS of ccx", ge=1),
         "timeout": Quantity(600.0, "wall-clock limit of one ccx run", units.TIME, gt=0),
     }
-    quick_settings = {"elements_length": 20, "elements_thickness": 2, "solve_times": 2}
+    quick_settings = {"elements_length": 20, "elements_thickness": 4, "solve_times": 2}  # 2 through h lost the frictional grasp's secant
 
     @classmethod
     def missing(cls) -> list[str]:
@@ -71,10 +71,6 @@ class CalculixSolid(Backend):
     def build(self) -> None:
         if self.missing():
             raise RuntimeError("CalculiX is not installed: " + "; ".join(self.missing()))
-        if abaqus.several_node_to_surface_pairs(self.scenario):
-            raise Unsupported("a rounded tip against boxes of different friction: its node-to-surface contact "
-                              "would need one pair per coefficient, and ccx 2.20 aborts with two such pairs "
-                              "(realloc(): invalid next size); boxes of one friction share one pair")
         s, f = self.settings, self.scenario.finger
         self.mesh = abaqus.finger_mesh(f, s["elements_length"], s["elements_width"],
                                        s["elements_thickness"], s["element"])
@@ -109,9 +105,8 @@ class CalculixSolid(Backend):
                          "left out, so only the final (settled) state is comparable, not the transient")
         if sc.obstacles:
             notes.append("contact: penalty contact with fixed boxes; " + (
-                "the tip carries a rigid half-cylinder of radius thickness/2 (node-to-surface), the rod's "
-                "rounded end" if sc.finger.tip == "rounded" else "square tip face (surface-to-surface), not "
-                "the rod's rounded end"))
+                "the tip carries a rigid half-cylinder of radius thickness/2 (C3D6 wedges, part of the rigid "
+                "tip) in place of its end face" if sc.finger.tip == "rounded" else "the square tip's own end face"))
         return notes
 
     def _distinct_loads(self):

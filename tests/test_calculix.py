@@ -57,7 +57,7 @@ def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
         assert len(mesh.point_sets["BASE"]) == 3 * 3
     grasp = meshio.read(abaqus.write_deck(spec.load(spec.resolve("grasp_cube")), tmp_path / "grasp.inp",
                                           elements_length=10, elements_thickness=2), file_format="abaqus")
-    assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, 1]  # finger, then the fixed cube
+    assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, 1, 2 * 16]  # finger, fixed cube, rounded cap
     assert np.allclose(grasp.points[grasp.cells[1].data[0]].min(axis=0), [0.025, -0.02, -0.11])
     square = dataclasses.replace(grasp_sc := spec.load(spec.resolve("grasp_cube")),
                                  finger=dataclasses.replace(grasp_sc.finger, tip="square"))
@@ -66,8 +66,16 @@ def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
     rounded = meshio.read(abaqus.write_deck(grasp_sc, tmp_path / "round.inp",
                                             elements_length=10, elements_thickness=2),
                           file_format="abaqus")
-    cap = rounded.points[rounded.point_sets["TIP"]] - [sc.finger.length, 0, 0]
-    assert len(cap) == 3 * 3 + 3 * 15  # the tip face's nodes and 15 cap nodes per y station
-    assert np.allclose(np.hypot(cap[:, 0], cap[:, 2])[9:], sc.finger.thickness / 2)
+    cap = (rounded.points[rounded.point_sets["TIP"]] - [sc.finger.length, 0, 0])[9:].reshape(3, 18, 3)
+    r = sc.finger.thickness / 2
+    assert np.allclose(np.hypot(cap[:, 0, 0], cap[:, 0, 2]), 0) and np.allclose(np.hypot(cap[:, 1:, 0], cap[:, 1:, 2]), r)
+    wedges = rounded.cells[-1]
+    assert wedges.type == "wedge" and len(wedges.data) == 2 * abaqus.CAP_SEGMENTS  # 2 y intervals x 16 arc segments
+    p = rounded.points[wedges.data]  # each wedge: 3 tets (0 1 2 3), (1 2 3 4), (2 3 4 5) with positive volume
+    tet = lambda a, b, c, d: np.einsum("ij,ij->i", np.cross(p[:, b] - p[:, a], p[:, c] - p[:, a]), p[:, d] - p[:, a]) / 6
+    volumes = [tet(0, 1, 2, 3), tet(1, 2, 3, 4), tet(2, 3, 4, 5)]
+    assert all(np.all(v > 0) for v in volumes)
+    polygon = abaqus.CAP_SEGMENTS / 2 * r**2 * np.sin(np.pi / abaqus.CAP_SEGMENTS)  # the 16-gon half-disc's area
+    assert np.sum(volumes) == pytest.approx(polygon * sc.finger.width, rel=1e-9)
     run = subprocess.run(["ccx", "-i", "calculix"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert "ERROR" not in run.stdout and "displacements" in (tmp_path / "calculix.dat").read_text()

@@ -252,8 +252,7 @@ TOLERANCES = {
         "propped_friction": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2,
                                             "solve_times": 1}, force=0.03,
                                   scenario=knife(duration=1.0, finger={"poisson_ratio": 0.0}))],
-        # two boxes of different friction against the spec's rounded tip: ccx 2.20 aborts (realloc)
-        "unshipped": dict(quick=True, unsupported="ccx 2.20 aborts"),
+        "unshipped": dict(quick=True),
     },
     "genesis_fem": {
         "arc": [],  # linear tets lock in bending: test_genesis checks the muscle moment against C3D4 on the same mesh

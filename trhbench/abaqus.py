@@ -11,7 +11,7 @@ Node numbering: finger nodes first, then per obstacle its 8 corner nodes, all in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -111,13 +111,16 @@ def _box_nodes(obstacle) -> np.ndarray:
     return centre + (2 * np.array(_CORNERS) - 1) * half
 
 
-def _finger_surface(mesh: FingerMesh) -> list[str]:
-    """Element-face surface of the finger's outside except the clamped base (contact slave)."""
+def _finger_surface(mesh: FingerMesh, tip_face: bool = True) -> list[str]:
+    """Element-face surface of the finger's outside except the clamped base (and, with tip_face
+    False, the end face, which a rounded tip's cap covers) (contact slave)."""
     nx, ny, nz = mesh.shape
     lines = []
     for e, (i, j, k) in enumerate(mesh.cells, start=1):
         for label, (axis, side) in _FACES.items():
             index, n = (i, j, k)[axis], (nx, ny, nz)[axis]
+            if axis == 0 and side == 1 and not tip_face:
+                continue
             if (side == 1 and index == n - 1) or (side == 0 and index == 0 and axis != 0):
                 lines.append(f"{e}, {label}")
     return lines
@@ -155,6 +158,7 @@ class DeckIds:
     rot_node: int
     obstacle_sets: list
     cap_nodes: list
+    cap_elements: list = field(default_factory=list)
 
 
 def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict) -> tuple[list[str], DeckIds]:
@@ -165,16 +169,22 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict) -> t
     ref = obstacle_first + 8 * len(scenario.obstacles)
     rot = ref + 1 if dialect == "calculix" else ref
     cap = tip_cap(mesh, scenario.finger) if _rounded(scenario, settings) else np.zeros((0, 3))
-    ids = DeckIds(ref, rot, [f"OBST{i + 1}" for i in range(len(scenario.obstacles))],
-                  list(range(rot + 1, rot + 1 + len(cap))))
+    cap_nodes = list(range(rot + 1, rot + 1 + len(cap)))
+    wedges = cap_elements(cap_nodes) if len(cap) else np.zeros((0, 6), int)
+    first_wedge = len(mesh.elements) + len(scenario.obstacles) + 1
+    ids = DeckIds(ref, rot, [f"OBST{i + 1}" for i in range(len(scenario.obstacles))], cap_nodes,
+                  list(range(first_wedge, first_wedge + len(wedges))))
     lines = ["*HEADING", f"trhbench {scenario.id} spec {scenario.spec_hash} ({dialect} dialect, SI units)"]
     lines += _nodes(scenario, mesh, dialect, cap)
     lines += [f"*ELEMENT, TYPE={mesh.element}, ELSET=FINGER", *_element_lines(1, mesh.elements)]
     lines += _obstacle_model(scenario, mesh, obstacle_first)
+    if len(wedges):  # the rounded cap: rigid with the tip, outside ELSET FINGER (no weight, not reported)
+        lines += ["*ELEMENT, TYPE=C3D6, ELSET=CAP", *_element_lines(first_wedge, wedges)]
     tip = mesh.nodes_where(0, mesh.shape[0] * mesh.step)
     lines += _nset("NFINGER", range(1, mesh.n_nodes + 1)) + _nset("BASE", mesh.nodes_where(0, 0))
     lines += _nset("TIP", [*tip, *ids.cap_nodes]) + _nset("TIPREF", sorted({ids.ref_node, ids.rot_node}))
     lines += _material(scenario, settings["material"]) + ["*SOLID SECTION, ELSET=FINGER, MATERIAL=TPU"]
+    lines += ["*SOLID SECTION, ELSET=CAP, MATERIAL=TPU"] if len(wedges) else []
     lines += _rigid_tip(ids, dialect)
     lines += _contact(scenario, mesh, settings, ids)
     lines += ["*BOUNDARY", "BASE, 1, 3"] + [f"{name}, 1, 3" for name in ids.obstacle_sets]
@@ -202,23 +212,8 @@ def _obstacle_model(scenario: Scenario, mesh: FingerMesh, first_node: int) -> li
         lines += _nset(f"OBST{i + 1}", nodes)
         lines += [f"*SOLID SECTION, ELSET=OBSTE{i + 1}, MATERIAL=TPU"]
         lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT"] + [f"{eid}, {s}" for s in _FACES]
-    if _merged_pair(scenario, {}):
-        lines += ["*SURFACE, NAME=OBSTSALL, TYPE=ELEMENT"]
-        lines += [f"{n_elem + 1 + i}, {s}" for i in range(len(scenario.obstacles)) for s in _FACES]
     return lines
 
-
-def _merged_pair(scenario: Scenario, settings: dict) -> bool:
-    """Whether the rounded tip's node-to-surface contact is one pair against all the boxes at once:
-    ccx 2.20 aborts (realloc(): invalid next size) with two node-to-surface pairs, and one pair
-    against a merged master surface is the same contact where every box has the same friction."""
-    obstacles = scenario.obstacles
-    return _rounded(scenario, settings) and len(obstacles) > 1 and len({ob.friction for ob in obstacles}) == 1
-
-
-def several_node_to_surface_pairs(scenario: Scenario) -> bool:
-    """True where the deck needs node-to-surface pairs with different friction (ccx 2.20 aborts on it)."""
-    return _rounded(scenario, {}) and len({ob.friction for ob in scenario.obstacles}) > 1
 
 
 def _rigid_tip(ids: "DeckIds", dialect: str) -> list[str]:
@@ -257,16 +252,29 @@ def _rounded(scenario: Scenario, settings: dict) -> bool:
     return bool(scenario.obstacles) and scenario.finger.tip == "rounded"
 
 
-def tip_cap(mesh: FingerMesh, finger, segments: int = 16) -> np.ndarray:
-    """Nodes of a half-cylinder of radius h/2 about the tip's y axis (x = L, z = 0), beyond the tip
-    face: the rounded end of the benchmark's contact rod. Shape ((segments - 1) * n_y, 3) [m].
+CAP_SEGMENTS = 16  # arc segments of the rounded tip's half-cylinder
 
-    They carry no elements: they belong to the rigid tip and serve only as contact slave nodes.
-    """
-    phi = np.linspace(-np.pi / 2, np.pi / 2, segments + 1)[1:-1]  # the end points are the face's corners
+
+def tip_cap(mesh: FingerMesh, finger, segments: int = CAP_SEGMENTS) -> np.ndarray:
+    """Nodes of a half-cylinder of radius h/2 about the tip's y axis (x = L, z = 0), beyond the tip
+    face: the rounded end. Per y station of the mesh, its centre then the arc from z = -h/2 to +h/2;
+    shape (n_y * (segments + 2), 3) [m]. They belong to the rigid tip (`cap_elements`)."""
+    phi = np.linspace(-np.pi / 2, np.pi / 2, segments + 1)
     ys = np.unique(mesh.coords[:, 1])
     r = finger.thickness / 2
-    return np.array([(finger.length + r * math.cos(p), y, r * math.sin(p)) for y in ys for p in phi])
+    station = lambda y: [(finger.length, y, 0.0)] + [(finger.length + r * math.cos(p), y, r * math.sin(p)) for p in phi]
+    return np.array([xyz for y in ys for xyz in station(y)])
+
+
+def cap_elements(cap_nodes: list, segments: int = CAP_SEGMENTS) -> np.ndarray:
+    """C3D6 wedges filling the cap between consecutive y stations, one per arc segment: (centre,
+    arc k+1, arc k) at y_j then y_j+1 (positive volume); their face S4 is the arc, the contact
+    surface. Shape (n, 6) of node ids."""
+    per = segments + 2
+    ids = np.asarray(cap_nodes).reshape(-1, per)
+    out = [(a[0], a[k + 2], a[k + 1], b[0], b[k + 2], b[k + 1])
+           for a, b in zip(ids[:-1], ids[1:]) for k in range(segments)]
+    return np.array(out, int).reshape(-1, 6)
 
 
 def _outer_nodes(mesh: FingerMesh) -> np.ndarray:
@@ -276,13 +284,11 @@ def _outer_nodes(mesh: FingerMesh) -> np.ndarray:
     return np.flatnonzero(outer & (g[:, 0] > 0)) + 1
 
 
-def _slave_surface(mesh: FingerMesh, ids: "DeckIds", rounded: bool) -> tuple[list[str], str]:
-    """The finger's contact surface and the contact type: the outer nodes plus the rounded cap's
-    (node to surface), or the outer element faces of the square tip (surface to surface)."""
-    if rounded:
-        nodes = _nset("FINGERN", [*_outer_nodes(mesh), *ids.cap_nodes])
-        return nodes + ["*SURFACE, NAME=FINGERS, TYPE=NODE", "FINGERN"], "NODE TO SURFACE"
-    return ["*SURFACE, NAME=FINGERS, TYPE=ELEMENT", *_finger_surface(mesh)], "SURFACE TO SURFACE"
+def _slave_surface(mesh: FingerMesh, ids: "DeckIds", rounded: bool) -> list[str]:
+    """FINGERS, the finger's contact surface (surface to surface): its outer element faces, and with
+    a rounded tip the cap's arc faces in place of the end face."""
+    lines = ["*SURFACE, NAME=FINGERS, TYPE=ELEMENT", *_finger_surface(mesh, tip_face=not rounded)]
+    return lines + [f"{e}, S4" for e in ids.cap_elements]
 
 
 def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds") -> list[str]:
@@ -291,11 +297,9 @@ def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds
     nx, ny, nz = mesh.shape
     size = min(scenario.finger.length / nx, scenario.finger.width / ny, scenario.finger.thickness / nz)
     slope = settings["contact_stiffness"] * scenario.finger.youngs_modulus / size  # penalty slope
-    lines, kind = _slave_surface(mesh, ids, _rounded(scenario, settings))
-    pairs = [(scenario.obstacles[0], "OBSTSALL")] if _merged_pair(scenario, settings) else \
-        [(ob, f"OBSTS{i + 1}") for i, ob in enumerate(scenario.obstacles)]
-    for i, (ob, master) in enumerate(pairs):
-        lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE={kind}", f"FINGERS, {master}",
+    lines = _slave_surface(mesh, ids, _rounded(scenario, settings))
+    for i, ob in enumerate(scenario.obstacles):
+        lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE=SURFACE TO SURFACE", f"FINGERS, OBSTS{i + 1}",
                   f"*SURFACE INTERACTION, NAME=SI{i + 1}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR",
                   f"{slope:.6g}"]
         if ob.friction > 0:
