@@ -242,7 +242,10 @@ refinement. Part of Drake's share is its time step (the settled angle grows with
 over 1 ms, docs/backends/drake.md); the rest, and pybullet's, is not attributed here (constraint
 compliance of the clamp and cap anchors is the suspect: both engines clamp and load through
 constraints, CalculiX through fixed dofs and an exact rigid body). The engine softening partly
-cancels the locking, so a row's total error understates the element's.
+cancels the locking, so a row's total error understates the element's. genesis_fem, loaded by its
+own muscle active stress, comes within +2.8 %, +1.6 % and +2.1 % of C3D4 under the same active-stress
+load: almost all of its error is the element. (The same tets lock less under that distributed load
+than under the end couple: 0.188 against 0.075 of the elastica at 10x1x1.)
 
 genesis_fem is loaded differently (Genesis's muscle active stress through the volume, not a couple
 on a rigid cap), and against C3D4 under that same load it is within +1.6 to +2.8 %: the muscle
