@@ -196,6 +196,7 @@ class TaichiMpm(Backend):
         self.box_impulse = vec(2, float, ())  # momentum removed by the boxes since the last observe [N*s]
         self.bbox = ti.Vector.field(4, int, ())  # node index range touched: i_lo, i_hi, j_lo, j_hi
         self.bin_box = ti.Vector.field(4, int, nb)  # node range touched by each bin's particles
+        self.col_lo, self.col_hi = ti.field(int, g), ti.field(int, g)  # node rows j touched in each column i
         self.theta = ti.field(float, ())
         self.escaped = ti.field(int, ())  # 1 once a particle left the grid (or became NaN)
 
@@ -276,6 +277,7 @@ class TaichiMpm(Backend):
         bin_moment, seg_rate, damp_op = self.bin_moment, self.seg_rate, self.damp_op
         seg_g, seg_torque = self.seg_g, self.seg_torque
         boxes, box_impulse, bbox, bin_box, theta = self.boxes, self.box_impulse, self.bbox, self.bin_box, self.theta
+        col_lo, col_hi = self.col_lo, self.col_hi
         n_p, n_b, n_boxes, n_grid = self.n_particles, self.n_bins, self.n_boxes, self.n_grid
         origin = float(self.n0)  # grid coordinate of the world origin on both axes
         escaped, inside = self.escaped, -(self.n0 - 3) * self.dx  # [m] lowest coordinate kept
@@ -395,45 +397,43 @@ class TaichiMpm(Backend):
 
         @ti.func
         def grid_update():
-            lo = ti.Vector([bbox[None][0], bbox[None][2]])
-            width = bbox[None][3] - bbox[None][2] + 1
-            count = (bbox[None][1] - bbox[None][0] + 1) * width
-            for q in range(count):
-                I = lo + ti.Vector([q // width, q % width])
-                m = grid[I][2]
-                if m > 0:
-                    mom = ti.Vector([grid[I][0], grid[I][1]])
-                    vel = mom / m
-                    if ti.static(fluid):
-                        a = grid_a[I]
-                        Mg = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
-                        vel = Mg.inverse() @ mom
-                    node = (I - origin) * dx
-                    if node[0] <= 0 and ti.abs(node[1]) <= half_h + dx:
-                        vel = ti.Vector([0.0, 0.0])  # clamp
-                    if ti.static(n_boxes > 0):
-                        new = box_project(node, vel, m)
-                        if (new - vel).norm_sqr() > 0:
-                            Mn = m * ti.Matrix.identity(float, 2)
-                            if ti.static(fluid):
-                                a = grid_a[I]
-                                Mn = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
-                            box_impulse[None] += Mn @ (vel - new)
-                        vel = new
-                    if I[0] < 2 or I[0] > n_grid - 3 or I[1] < 2 or I[1] > n_grid - 3:
-                        vel = ti.Vector([0.0, 0.0])  # domain wall, never reached by the finger
-                    grid[I] = ti.Vector([vel[0], vel[1], m])
+            """Velocities of the nodes the particles touch (each column's band of rows), clamp, boxes."""
+            for i in range(bbox[None][0], bbox[None][1] + 1):
+                for j in range(col_lo[i], col_hi[i] + 1):
+                    I = ti.Vector([i, j])
+                    m = grid[I][2]
+                    if m > 0:
+                        mom = ti.Vector([grid[I][0], grid[I][1]])
+                        vel = mom / m
+                        if ti.static(fluid):
+                            a = grid_a[I]
+                            Mg = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
+                            vel = Mg.inverse() @ mom
+                        node = (I - origin) * dx
+                        if node[0] <= 0 and ti.abs(node[1]) <= half_h + dx:
+                            vel = ti.Vector([0.0, 0.0])  # clamp
+                        if ti.static(n_boxes > 0):
+                            new = box_project(node, vel, m)
+                            if (new - vel).norm_sqr() > 0:
+                                Mn = m * ti.Matrix.identity(float, 2)
+                                if ti.static(fluid):
+                                    a = grid_a[I]
+                                    Mn = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
+                                box_impulse[None] += Mn @ (vel - new)
+                            vel = new
+                        if I[0] < 2 or I[0] > n_grid - 3 or I[1] < 2 or I[1] > n_grid - 3:
+                            vel = ti.Vector([0.0, 0.0])  # domain wall, never reached by the finger
+                        grid[I] = ti.Vector([vel[0], vel[1], m])
 
         @ti.func
         def clear_grid():
-            lo = ti.Vector([bbox[None][0], bbox[None][2]])
-            width = bbox[None][3] - bbox[None][2] + 1
-            count = (bbox[None][1] - bbox[None][0] + 1) * width
-            for q in range(count):
-                I = lo + ti.Vector([q // width, q % width])
-                grid[I] = ti.Vector([0.0, 0.0, 0.0])
-                if ti.static(fluid):
-                    grid_a[I] = ti.Vector([0.0, 0.0, 0.0])
+            """Zero the nodes this step's P2G writes: exactly the band that grid_update and G2P read."""
+            for i in range(bbox[None][0], bbox[None][1] + 1):
+                for j in range(col_lo[i], col_hi[i] + 1):
+                    I = ti.Vector([i, j])
+                    grid[I] = ti.Vector([0.0, 0.0, 0.0])
+                    if ti.static(fluid):
+                        grid_a[I] = ti.Vector([0.0, 0.0, 0.0])
 
         @ti.func
         def g2p():
@@ -496,6 +496,14 @@ class TaichiMpm(Backend):
                     box = ti.Vector([ti.min(box[0], bk[0]), ti.max(box[1], bk[1]),
                                      ti.min(box[2], bk[2]), ti.max(box[3], bk[3])])
                 bbox[None] = box
+                # per column the rows the bins' stencils reach: the finger's band, not its bounding box
+                for i in range(box[0], box[1] + 1):
+                    col_lo[i], col_hi[i] = n_grid, -1
+                for k in range(n_b):
+                    bk = bin_box[k]
+                    for i in range(bk[0], bk[1] + 1):
+                        col_lo[i] = ti.min(col_lo[i], bk[2])
+                        col_hi[i] = ti.max(col_hi[i], bk[3])
                 overlap[None] = 0
                 for c in range(n_chunks):
                     cb = ti.Vector([n_grid, -1, n_grid, -1])

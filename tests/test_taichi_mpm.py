@@ -186,6 +186,29 @@ def test_cuda_path_matches_the_cpu():
     assert gpu["tip"] == pytest.approx(cpu, rel=5e-3)
 
 
+def test_grid_band_covers_every_particle_stencil():
+    """The grid is cleared and updated only in each column's band of rows: while the finger bends to
+    a fold, every particle's 3 x 3 quadratic B-spline stencil lies inside the band, and the band is
+    smaller than the bounding box once the finger is bent."""
+    sc = _scenario(_moment_case(0.0, duration=0.1, ramp=0.08), length=0.05, thickness=0.01)
+    moment = sc.finger.bending_stiffness * math.pi / sc.finger.length  # a half circle
+    sc = _scenario(_moment_case(moment, duration=0.1, ramp=0.08), length=0.05, thickness=0.01)
+    with Session(sc, "taichi_mpm", {"cells_per_thickness": 2}) as run:
+        b, narrower = run.backend, False
+        for t in output_times(sc):
+            run.step_to(t, observe=False)
+            base = np.floor(b.x.to_numpy().astype(np.float64) / b.dx + b.n0 - 0.5).astype(int)
+            lo, hi, (i0, i1, j0, j1) = b.col_lo.to_numpy(), b.col_hi.to_numpy(), b.bbox.to_numpy()
+            for di in range(3):
+                i = base[:, 0] + di
+                assert ((i0 <= i) & (i <= i1)).all()
+                assert ((lo[i] <= base[:, 1]) & (base[:, 1] + 2 <= hi[i])).all()
+            band = np.maximum(hi[i0:i1 + 1] - lo[i0:i1 + 1] + 1, 0).sum()
+            narrower |= band < 0.8 * (i1 - i0 + 1) * (j1 - j0 + 1)
+        assert math.degrees(b.theta_now) > 90
+    assert narrower
+
+
 def test_a_second_precision_releases_the_first_model_with_a_clear_error():
     """Taichi holds one precision per process: building an f64 model after an f32 one re-initialises it,
     and the first model then refuses to step (instead of reading freed fields)."""
