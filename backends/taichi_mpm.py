@@ -21,6 +21,7 @@ from trhbench.fields import Choice, Integer, Quantity
 
 _TAICHI = {"generation": 0}  # this process's ti.init: "want" {arch, precision}, "got" arch, "generation"
 MAX_BOXES = 8  # obstacles a compiled kernel holds; more raise Unsupported
+MIN_BOX_CELLS = 2  # grid cells a box must span in x and z for its boundary nodes to hold the finger
 
 
 def _init_taichi(arch: str, precision: str) -> tuple[str, str]:
@@ -107,6 +108,13 @@ class TaichiMpm(Backend):
             raise Unsupported("mass_scale > 1 changes the dynamics that drag and added mass act on")
         if len(physics.in_plane_boxes(sc)) > MAX_BOXES:
             raise Unsupported(f"more than {MAX_BOXES} obstacles across the finger's width")
+        dx = sc.finger.thickness / st["cells_per_thickness"]
+        for b in physics.in_plane_boxes(sc):
+            across = min(b.x_hi - b.x_lo, b.z_hi - b.z_lo)
+            if across < MIN_BOX_CELLS * dx:  # measured: a 2 mm edge on a 1.67 mm grid carried no force
+                raise Unsupported(f"obstacle {b.index} is {across * 1e3:.3g} mm across, under {MIN_BOX_CELLS} grid "
+                                  f"cells (dx = {dx * 1e3:.3g} mm): the grid boundary cannot resolve it; "
+                                  f"cells_per_thickness >= {math.ceil(MIN_BOX_CELLS * sc.finger.thickness / across)} would")
 
     def _geometry(self) -> None:
         """Grid spacing, domain, bins and particle lattice [m]."""

@@ -216,8 +216,12 @@ TOLERANCES = {
                                        interval=0.01, moment=(sink_moment(0.003), 0.05),
                                        box=(("20 mm", "40 mm", "20 mm"), ("65 mm", "0 mm", "-13 mm"))))],
         # measured -F_z 47 % under R, |F_x| / |F_z| 12 (a 2 mm edge is 1.2 cells wide at dx = h / 3)
-        "propped_friction": [dict(settings={"cells_per_thickness": 3}, force=0.03, scenario=knife(),
-                                  marks=[pytest.mark.xfail(strict=False, reason="measured -47 %: being fixed")])],
+        # the 2 mm edge spans 1.2 cells of dx = h / 3: refused (measured: no force frictionless, 0.61 R with
+        # friction); a 4 mm one (2.4 cells) measured -3.4 % against its far end (-1.5 % is the friction
+        # couple), -1.4 % frictionless: the grid's Coulomb boundary, outside the 3 % of the other engines
+        "propped_friction": [dict(settings={"cells_per_thickness": 3}, scenario=knife(), unsupported="under 2 grid cells"),
+                             dict(settings={"cells_per_thickness": 3}, force=0.04, contact=(0.0705, 0.0745),
+                                  scenario=knife(box=(("4 mm", "40 mm", "10 mm"), KNIFE_BOX[1])))],
         "unshipped": dict(settings={"cells_per_thickness": 3}, note="drag"),
     },
     "pymunk": {
@@ -367,6 +371,10 @@ def friction_cone(sc, mu: float, a: float) -> float:
 @pytest.mark.parametrize("name, case", cases("propped_friction"))
 def test_propped_reaction_on_a_frictional_knife_edge(name, case):
     sc = scenario(**case["scenario"])
+    if "unsupported" in case:
+        with pytest.raises(Unsupported, match=case["unsupported"]):
+            run(name, case, sc)
+        return
     last = run(name, case, sc).final
     near, far = case.get("contact", KNIFE_CONTACT)
     assert last["contact_force_n"] is not None, "the backend reports the contact force"
