@@ -74,6 +74,22 @@ def pytest_configure(config):
     config.add_cleanup(lambda: shutil.rmtree(path, ignore_errors=True))
 
 
+def started_with_a_record(args: list, out, env=None, wait_s: float = 120):
+    """`python -m trhbench.cli ARGS --out OUT` started, returned once its journal holds a finished
+    case (or after wait_s [s]), so that a test can interrupt it with some work done."""
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    journal = Path(out) / "records.partial.jsonl"
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 1):
+        time.sleep(0.02)
+    return proc
+
+
 def observed(frame: dict):
     """A Trace frame as an Observation of numpy arrays (what the engine reported at that time)."""
     import numpy as np

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import started_with_a_record
 from fake_backends import Straight
 from test_runner_parallel import SHORT, available, without_timings
 from trhbench.fields import Choice, Integer
@@ -98,19 +99,13 @@ def test_automatic_batches_only_for_backends_that_declare_batch_safe():
 def test_an_interrupted_batched_sweep_resumes_to_the_uninterrupted_records(tmp_path):
     """Ctrl-C kills the batch processes and keeps the cases they reported; --resume runs the rest."""
     import signal
-    import time
 
     scen = tmp_path / "long.toml"  # 50 load steps: most of a second a case, long enough to interrupt
     scen.write_text(SHORT.replace('"0.1 s"', '"0.5 s"').replace('"0.05 s"', '"10 ms"'))
     grid = ["sweep", "--scenario", str(scen), "--grid", "analytic.points=3,5,7,9,11,13", "--workers", "1",
             "--batch", "6"]
     cut = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", *grid, "--out", str(cut)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
-    journal = cut / "records.partial.jsonl"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 1):
-        time.sleep(0.02)
+    proc = started_with_a_record(grid, cut, env=ENV)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]

@@ -7,10 +7,10 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
+from conftest import started_with_a_record
 from trhbench import cli
 from trhbench.backends import registry
 from trhbench.metrics.registry import METRICS, TIMING as TIMING_KIND
@@ -96,12 +96,7 @@ def test_interrupt_keeps_finished_cases_and_resume_gives_the_uninterrupted_resul
     scen.write_text(SHORT.replace('"0.1 s"', '"0.5 s"').replace('"0.05 s"', '"10 ms"'))
     grid = ["sweep", "--scenario", str(scen), "--grid", "analytic.points=3,5,7,9", "--workers", "2"]
     cut = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", *grid, "--out", str(cut)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    journal = cut / "records.partial.jsonl"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 1):
-        time.sleep(0.02)
+    proc = started_with_a_record(grid, cut, wait_s=60)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]
@@ -112,7 +107,7 @@ def test_interrupt_keeps_finished_cases_and_resume_gives_the_uninterrupted_resul
     a = json.loads((tmp_path / "whole" / "results.json").read_text())["records"]
     b = json.loads((cut / "results.json").read_text())["records"]
     assert [without_timings(r) for r in b] == [without_timings(r) for r in a]
-    assert not journal.exists()
+    assert not (cut / "records.partial.jsonl").exists()
 
 
 def available(name: str) -> bool:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import started_with_a_record
 from trhbench import cli, compare, plots, results, spec
 
 TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.1\noutput_interval = 0.05\n'
@@ -100,13 +101,8 @@ def test_resume_with_fewer_cases_keeps_every_finished_record(tiny, tmp_path, cap
 def test_two_sigints_in_quick_succession_leave_a_results_json(tiny, tmp_path, gap_s):
     """Two SIGINTs 50 ms apart left no results.json."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--backend", "straight",
-                             "--backend", "hang", "--workers", "2", "--timeout", "60", "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
-    journal = out / "records.partial.jsonl"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 1):
-        time.sleep(0.02)
+    proc = started_with_a_record(["run", "--scenario", tiny, "--backend", "straight", "--backend", "hang",
+                                  "--workers", "2", "--timeout", "60"], out, env=ENV)
     proc.send_signal(signal.SIGINT)
     time.sleep(gap_s)
     proc.send_signal(signal.SIGINT)
