@@ -168,7 +168,7 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict) -> t
     obstacle_first = mesh.n_nodes + 1
     ref = obstacle_first + 8 * len(scenario.obstacles)
     rot = ref + 1 if dialect == "calculix" else ref
-    cap = tip_cap(mesh, scenario.finger) if _rounded(scenario, settings) else np.zeros((0, 3))
+    cap = tip_cap(mesh, scenario.finger) if _rounded(scenario) else np.zeros((0, 3))
     cap_nodes = list(range(rot + 1, rot + 1 + len(cap)))
     wedges = cap_elements(cap_nodes) if len(cap) else np.zeros((0, 6), int)
     first_wedge = len(mesh.elements) + len(scenario.obstacles) + 1
@@ -215,7 +215,6 @@ def _obstacle_model(scenario: Scenario, mesh: FingerMesh, first_node: int) -> li
     return lines
 
 
-
 def _rigid_tip(ids: "DeckIds", dialect: str) -> list[str]:
     """The tip cross-section made rigid, so that its reference node carries the end couple."""
     if dialect == "calculix":
@@ -247,7 +246,7 @@ def _tip_load(ids: "DeckIds", value: float, control: str, dialect: str) -> list[
     return ["*CLOAD", f"{node}, {dof}, {value:.12g}"]
 
 
-def _rounded(scenario: Scenario, settings: dict) -> bool:
+def _rounded(scenario: Scenario) -> bool:
     """The spec's finger.tip: a rounded tip carries the rigid half-cylinder cap (only where it can touch)."""
     return bool(scenario.obstacles) and scenario.finger.tip == "rounded"
 
@@ -277,17 +276,10 @@ def cap_elements(cap_nodes: list, segments: int = CAP_SEGMENTS) -> np.ndarray:
     return np.array(out, int).reshape(-1, 6)
 
 
-def _outer_nodes(mesh: FingerMesh) -> np.ndarray:
-    """Ids of the finger's surface nodes except those of the clamped base."""
-    g, top = mesh.grid, np.array(mesh.shape) * mesh.step
-    outer = (g[:, 1] == 0) | (g[:, 1] == top[1]) | (g[:, 2] == 0) | (g[:, 2] == top[2]) | (g[:, 0] == top[0])
-    return np.flatnonzero(outer & (g[:, 0] > 0)) + 1
-
-
-def _slave_surface(mesh: FingerMesh, ids: "DeckIds", rounded: bool) -> list[str]:
+def _slave_surface(mesh: FingerMesh, ids: "DeckIds") -> list[str]:
     """FINGERS, the finger's contact surface (surface to surface): its outer element faces, and with
     a rounded tip the cap's arc faces in place of the end face."""
-    lines = ["*SURFACE, NAME=FINGERS, TYPE=ELEMENT", *_finger_surface(mesh, tip_face=not rounded)]
+    lines = ["*SURFACE, NAME=FINGERS, TYPE=ELEMENT", *_finger_surface(mesh, tip_face=not ids.cap_elements)]
     return lines + [f"{e}, S4" for e in ids.cap_elements]
 
 
@@ -297,7 +289,7 @@ def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds
     nx, ny, nz = mesh.shape
     size = min(scenario.finger.length / nx, scenario.finger.width / ny, scenario.finger.thickness / nz)
     slope = settings["contact_stiffness"] * scenario.finger.youngs_modulus / size  # penalty slope
-    lines = _slave_surface(mesh, ids, _rounded(scenario, settings))
+    lines = _slave_surface(mesh, ids)
     for i, ob in enumerate(scenario.obstacles):
         lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE=SURFACE TO SURFACE", f"FINGERS, OBSTS{i + 1}",
                   f"*SURFACE INTERACTION, NAME=SI{i + 1}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR",
