@@ -4,10 +4,6 @@ from __future__ import annotations
 from trhbench.metrics.registry import METRIC_NAMES, cell, table_metrics
 
 
-def _cell(record: dict, key: str) -> str:
-    return cell(record, key)
-
-
 def _extras(record: dict) -> str:
     """Backend-specific metrics beyond the common ones (e.g. particles, particle_steps_per_s)."""
     extra = {k: v for k, v in (record.get("metrics") or {}).items() if k not in METRIC_NAMES and v is not None}
@@ -45,7 +41,7 @@ def scenario_table(records: list[dict]) -> str:
     head = ["backend", "status", *[m.label for m in columns], "extra", "settings"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in records:
-        cells = [r["backend"], _status(r), *[_cell(r, m.name) for m in columns], _extras(r), _settings(r)]
+        cells = [r["backend"], _status(r), *[cell(r, m.name) for m in columns], _extras(r), _settings(r)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
