@@ -215,12 +215,12 @@ class DiscreteRod:
 
     def tip_couple(self, state, frame) -> float:
         """Scaled couple about the tip node of the square tip's corner forces (0 for a rounded tip)."""
-        out = 0.0
-        for c, lam in state.active.items():
-            if c[0] == "corner":
-                p, t_psi, _, _ = self.corner_point(c[4], frame)
-                out += lam * (-c[4] * self.radius * t_psi) @ _point_box(p, self.boxes[c[2]])[1]
-        return out
+        return sum(lam * self.corner_couple(c, frame) for c, lam in state.active.items() if c[0] == "corner")
+
+    def corner_couple(self, c, frame) -> float:
+        """Scaled couple about the tip node per unit force of corner contact c: d(gap) / d(psi)."""
+        p, t_psi, _, _ = self.corner_point(c[4], frame)
+        return float((-c[4] * self.radius * t_psi) @ _point_box(p, self.boxes[c[2]])[1])
 
     def _node_gap(self, c, frame):
         # node k moves by ds nu_j per unit phi_j for j < k
@@ -407,8 +407,7 @@ class DiscreteRod:
         """Moves a corner force's couple about the tip node from the end face's angle weights w onto
         phi_N alone: the couple acts beyond the last joint, like the actuator's moment, while w only
         places the corner (the geometry's second order)."""
-        p, t_psi, _, w = self.corner_point(c[4], frame)
-        couple = (-c[4] * self.radius * t_psi) @ _point_box(p, self.boxes[c[2]])[1]
+        couple, w = self.corner_couple(c, frame), self.corner_point(c[4], frame)[3]
         out = -couple * w
         out[-1] += couple
         return out
