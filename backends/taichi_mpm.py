@@ -2,11 +2,13 @@
 
 The finger is a block of particles L x h (depth b along y) of fixed-corotated hyperelastic material
 with plane-stress Lamé parameters, so that the small-strain bending stiffness is the beam's
-EI = E b h^3 / 12 (plane strain would be 1 / (1 - nu^2) stiffer). The actuator moment is an active
-nominal stress along the material fibre in two outer layers, a couple with no net axial force.
-Bending viscosity, drag, added mass and buoyancy act through a centreline recovered every step
-from the particles (bins by rest x). Grid nodes at the base are held fixed (the clamp); each box
-obstacle is a grid boundary with Coulomb friction whose removed momentum is the contact force.
+EI = E b h^3 / 12 (plane strain would be 1 / (1 - nu^2) stiffer). Each particle's deformation
+gradient is the finite difference of its lattice neighbours' positions (or, optionally, MPM's
+integrated one). The actuator moment is an active nominal stress along the material fibre in two
+outer layers, a couple with no net axial force. Bending viscosity, drag, added mass and buoyancy
+act through a centreline recovered every step from the particles (bins by rest x). The clamp holds
+the grid so that the velocity vanishes for x <= 0; each box obstacle is a grid boundary with Coulomb
+friction whose removed momentum is the contact force; a rounded tip is a cap of particles.
 """
 
 import math
@@ -21,6 +23,7 @@ from trhbench.fields import Choice, Integer, Quantity
 
 _TAICHI = {"generation": 0}  # this process's ti.init: "want" {arch, precision}, "got" arch, "generation"
 MAX_BOXES = 8  # obstacles a compiled kernel holds; more raise Unsupported
+BLOCK = 64  # steps per launch in the serial schedule (the actuator is linearised in the tip angle within one)
 MIN_BOX_CELLS = 2  # grid cells a box must span in x and z for its boundary nodes to hold the finger
 
 
@@ -50,6 +53,7 @@ class TaichiMpm(Backend):
     quasi_static, models_out_of_plane_gravity = False, False
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
+    models_square_tip = True  # finger.tip: the block's own end face, or a cap of particles (rounded)
     why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     settings_schema = {
         "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2),
@@ -64,6 +68,14 @@ class TaichiMpm(Backend):
                            "update: bspline (exact, reproduces the bending field) or mls (Taichi's "
                            "mpm99 estimate 4 w (x_i - x_p) / dx^2; 10 % soft under a body load)",
                            ("bspline", "mls")),
+        "deformation": Choice("lattice", "deformation gradient of each particle: integrated (MPM's "
+                              "F <- (I + dt grad v) F) or lattice (from the particle lattice's current "
+                              "positions by finite differences)", ("integrated", "lattice")),
+        "clamp": Choice("face", "face: grid shifted half a cell so the velocity vanishes at x <= 0; nodes: "
+                        "nodes x <= 0 held (velocity nonzero up to x = 0)", ("face", "nodes")),
+        "schedule": Choice("auto", "kernel launches: serial (blocks of up to 64 steps per launch, one "
+                           "thread), parallel (one multi-threaded launch per step) or auto (serial on the CPU, "
+                           "parallel on CUDA)", ("auto", "serial", "parallel")),
         "mass_scale": Quantity(1.0, "factor on the inertia (not the weight) to take longer steps; "
                                "quasi-static scenarios only, 1 = none", units.NONE, ge=1),
         "arch": Choice("cpu", "Taichi backend; cuda falls back to cpu when absent (recorded in notes)",
@@ -88,6 +100,7 @@ class TaichiMpm(Backend):
             self.precision = "f64" if sc.fluid_loads_matter else "f32"
         arch, note = _init_taichi(st["arch"], self.precision)
         self.arch, self.generation = arch, _TAICHI["generation"]
+        self.serial = st["schedule"] == "serial" or (st["schedule"] == "auto" and arch == "cpu")
         self.notes.append(f"taichi arch {arch} (asked {st['arch']}), {self.precision} (asked {st['precision']})")
         if note:
             self.notes.append(note)
@@ -124,10 +137,14 @@ class TaichiMpm(Backend):
         self.n_bins = max(3, int(round(self.L / self.dx)))  # centreline bins along the rest x
         ppc = st["particles_per_cell"]
         self.n_px, self.n_pz = ppc * self.n_bins, ppc * st["cells_per_thickness"]
-        self.n_particles = self.n_px * self.n_pz
+        self.n_lattice = self.n_px * self.n_pz  # the finger's block; a rounded tip adds cap particles after it
+        self._lattice()
         reach = 1.1 * self.L + 4 * self.dx  # the finger stays within its length of the clamp
         self.n0 = int(math.ceil(reach / self.dx))  # node index of the origin on both axes
         self.n_grid = 2 * self.n0 + 1
+        # grid coordinates (x, z) of the world origin; with the face clamp the nodes sit at x = (k + 1/2) dx,
+        # so that holding the nodes x <= dx / 2 makes the interpolated velocity vanish exactly for x <= 0
+        self.origin = (self.n0 - 0.5 if st["clamp"] == "face" else float(self.n0), float(self.n0))
         self.chunk_bins = max(4, self.n_bins // 8)  # bins per P2G chunk: >= 4 cells between same colours
         self.n_chunks = -(-self.n_bins // self.chunk_bins)
         self.p_vol = (self.L / self.n_px) * (self.h / self.n_pz) * self.b  # [m^3] particle volume
@@ -142,7 +159,7 @@ class TaichiMpm(Backend):
         c_p = math.sqrt(E / (1 - nu**2) / (f.density * st["mass_scale"]))
         interval = sc.simulation.output_interval
         self.dt = self.step_s = interval / math.ceil(interval / (st["cfl"] * self.dx / c_p))
-        per_bin = self.n_particles / self.n_bins
+        per_bin = self.n_lattice / self.n_bins
         self.ds = self.L / self.n_bins
         w = physics.net_weight_per_length(sc)
         self.p_weight = (w[0] * self.ds / per_bin, w[2] * self.ds / per_bin)  # [N] per particle
@@ -186,10 +203,13 @@ class TaichiMpm(Backend):
         self.x, self.v = vec(2, float, n), vec(2, float, n)
         self.C, self.F = mat(2, 2, float, n), mat(2, 2, float, n)
         self.p_bin, self.p_act = ti.field(int, n), ti.field(float, n)
+        self.p_load = ti.field(float, n)  # 1 for the block's particles, 0 for a rounded tip's cap
+        self.p_nbr = ti.Vector.field(8, int, n)  # lattice neighbours (see _lattice)
         self.grid = vec(3, float, (g, g))  # momentum [kg*m/s] then velocity [m/s] (x, z), and mass [kg]
         self.chunk_box = ti.Vector.field(4, int, self.n_chunks)  # node range of each P2G chunk
         self.overlap = ti.field(int, ())  # 1 when same-colour particle chunks share grid nodes
         self.grid_a = vec(3, float, (g, g))  # added-mass tensor (xx, xz, zz) [kg]
+        self.grid_n = vec(2, float, (g, g))  # mass gradient sum m_p grad w [kg/m]: -it points into the finger
         self.bin_sum = vec(4, float, nb)  # sums of x, z, vx, vz over a bin's particles
         self.bin_c, self.bin_u = vec(2, float, nb), vec(2, float, nb)  # centre [m], velocity [m/s]
         self.bin_n = vec(2, float, nb)  # unit normal (x, z)
@@ -208,20 +228,42 @@ class TaichiMpm(Backend):
         self.theta = ti.field(float, ())
         self.escaped = ti.field(int, ())  # 1 once a particle left the grid (or became NaN)
 
+    def _lattice(self) -> None:
+        """Rest positions [m] and lattice neighbours of every particle. The block is n_px x n_pz particles
+        (index ix * n_pz + iz); a rounded tip (finger.tip) continues the lattice beyond x = L into the
+        half disc of radius h / 2 about (L, 0). nbr[p] holds the particles 1 and 2 steps away along -x, +x,
+        -z, +z (-1 where there is none): the deformation gradient is their finite difference."""
+        dX, dZ = self.L / self.n_px, self.h / self.n_pz
+        cols = self.n_px
+        if self.scenario.finger.tip == "rounded" and physics.in_plane_boxes(self.scenario):  # contact only
+            cols += int(math.ceil(self.h / 2 / dX))
+        ix, iz = np.meshgrid(np.arange(cols), np.arange(self.n_pz), indexing="ij")
+        x0, z0 = (ix + 0.5) * dX, (iz + 0.5) * dZ - self.h / 2
+        keep = (ix < self.n_px) | ((x0 - self.L) ** 2 + z0**2 <= (self.h / 2) ** 2)
+        index = np.full(ix.shape, -1)
+        index[keep] = np.arange(keep.sum())  # ix-major: the block first, then the cap columns
+        self.rest = np.stack([x0[keep], z0[keep]], axis=1)
+        self.n_particles = len(self.rest)
+        padded = np.pad(index, 2, constant_values=-1)
+        i, k = ix[keep] + 2, iz[keep] + 2
+        self.nbr = np.stack([padded[i - 1, k], padded[i + 1, k], padded[i - 2, k], padded[i + 2, k],
+                             padded[i, k - 1], padded[i, k + 1], padded[i, k - 2], padded[i, k + 2]], axis=1)
+
     def _init_particles(self) -> None:
-        """Rest lattice, bins, the active-layer factor [1/m^3] (nominal stress per N*m), the boxes."""
-        ix, iz = np.meshgrid(np.arange(self.n_px), np.arange(self.n_pz), indexing="ij")
-        x0 = (ix.ravel() + 0.5) * self.L / self.n_px
-        z0 = (iz.ravel() + 0.5) * self.h / self.n_pz - self.h / 2
-        self.rest = np.stack([x0, z0], axis=1)
+        """Bins, the active-layer factor [1/m^3] (nominal stress per N*m), the loaded particles, the boxes."""
+        x0, z0 = self.rest[:, 0], self.rest[:, 1]
+        block = np.arange(self.n_particles) < self.n_lattice
         layer = self.settings["active_layer"] * self.h
-        active = np.abs(z0) > self.h / 2 - layer - 1e-12 * self.h
+        active = block & (np.abs(z0) > self.h / 2 - layer - 1e-12 * self.h)
         rows = np.unique(z0[active])
         # nominal stress s = M / (b sum_rows dz |z|): the two layers' forces give a couple M, no net force
         arm = self.b * np.sum((self.h / self.n_pz) * np.abs(rows))
         self.layer_rows, self.layer_arm = rows.size // 2, arm
         self.p_act.from_numpy(self._real(np.where(active, -np.sign(z0) / arm, 0.0)))
         self.p_bin.from_numpy(np.minimum((x0 / self.ds).astype(np.int32), self.n_bins - 1))
+        # the cap is contact geometry: no weight, fluid load or viscous force (the reference's rod ends at L)
+        self.p_load.from_numpy(self._real(block))
+        self.p_nbr.from_numpy(self.nbr.astype(np.int32))
         self.damp_op.from_numpy(self._real(np.pad(self.damping, ((0, 1), (0, 1)))))
         boxes = np.zeros((MAX_BOXES, 5))
         for k, b in enumerate(physics.in_plane_boxes(self.scenario)):
@@ -251,6 +293,12 @@ class TaichiMpm(Backend):
             f"bending viscosity c as a Rayleigh dissipation of the centreline's curvature rate, fitted by a "
             f"degree-{self.degree} polynomial" + ("" if self.degree == st["damped_degree"] else
                                                    f" (asked {st['damped_degree']}; lowered for explicit stability)"),
+            f"deformation gradient {st['deformation']}" + (" (finite differences of the particle lattice)"
+                                                           if st["deformation"] == "lattice" else " (F <- (I + dt grad v) F)"),
+            "clamp: " + ("velocity zero for x <= 0 (nodes x <= dx/2 held, grid shifted half a cell)"
+                         if st["clamp"] == "face" else "nodes x <= 0 held"),
+            f"{'serial blocks of up to ' + str(BLOCK) + ' steps per launch' if self.serial else 'one parallel launch per step'}"
+            + (", actuator moment linear in the tip angle within a block" if self.serial else ""),
             f"JIT compile {self.jit_s:.2f} s (in setup)",
             f"{self.n_particles} particles",
         ]
@@ -264,6 +312,9 @@ class TaichiMpm(Backend):
                               "quasi-static results only, dynamics slowed")
         if self.scenario.obstacles:
             self.notes.append("contact force: momentum the box boundaries remove, averaged over each advance() interval")
+        if self.n_particles > self.n_lattice:
+            self.notes.append(f"rounded tip: {self.n_particles - self.n_lattice} cap particles beyond x = L "
+                              "(inertia, no weight or fluid load: the reference's rod ends at L)")
 
     # ------------------------------------------------------------------ kernels
     def _compile(self) -> None:
@@ -273,34 +324,43 @@ class TaichiMpm(Backend):
         self._define_kernels(ti)
         self.x.from_numpy(self._real(self.rest))
         self._k_reset()
-        self._k_step(0.0)
+        if self.serial:
+            self._k_block(self._real(np.zeros(BLOCK)), 1, 0.0, 0.0)
+        else:
+            self._k_step(0.0)
         ti.sync()
 
     def _define_kernels(self, ti) -> None:
         x, v, C, F = self.x, self.v, self.C, self.F
         p_bin, p_act = self.p_bin, self.p_act
-        grid, grid_a, overlap, chunk_box = self.grid, self.grid_a, self.overlap, self.chunk_box
-        n_chunks, chunk_p, chunk_bins = self.n_chunks, self.chunk_bins * self.n_particles // self.n_bins, self.chunk_bins
+        grid, grid_a, grid_n, overlap, chunk_box = self.grid, self.grid_a, self.grid_n, self.overlap, self.chunk_box
+        n_chunks, chunk_p, chunk_bins = self.n_chunks, self.chunk_bins * self.n_lattice // self.n_bins, self.chunk_bins
         bin_sum, bin_c, bin_u, bin_n, bin_f = self.bin_sum, self.bin_c, self.bin_u, self.bin_n, self.bin_f
         bin_moment, seg_rate, damp_op = self.bin_moment, self.seg_rate, self.damp_op
         seg_g, seg_torque = self.seg_g, self.seg_torque
         boxes, box_impulse, bbox, bin_box, theta = self.boxes, self.box_impulse, self.bbox, self.bin_box, self.theta
         col_lo, col_hi = self.col_lo, self.col_hi
         n_p, n_b, n_boxes, n_grid = self.n_particles, self.n_bins, self.n_boxes, self.n_grid
-        origin = float(self.n0)  # grid coordinate of the world origin on both axes
+        origin = ti.Vector(list(self.origin))
+        clamp_i = self.n0  # the last held node column: x = dx / 2 (face) or x = 0 (nodes)
         escaped, inside = self.escaped, -(self.n0 - 3) * self.dx  # [m] lowest coordinate kept
         dx, inv_dx, dt = self.dx, 1.0 / self.dx, self.dt
         mu, lam, p_mass, p_vol = self.mu, self.lam, self.p_mass, self.p_vol
         fluid, p_ma, drag_k, c_visc = self.fluid, self.p_added_mass, self.drag_k, self.c_visc
-        per_bin, ds, half_h = self.n_particles / self.n_bins, self.ds, self.h / 2
-        per_bin_i = self.n_particles // self.n_bins
+        per_bin, ds, half_h = self.n_lattice / self.n_bins, self.ds, self.h / 2
+        per_bin_i, n_lat = self.n_lattice // self.n_bins, self.n_lattice
+        p_load, p_nbr = self.p_load, self.p_nbr
         weight = ti.Vector(list(self.p_weight))
         stress_k = -dt * p_vol * 4 * inv_dx * inv_dx
+        reach = 1.5 * dx  # [m] how far into a box the particles outside it touch nodes
         # contiguous particle ranges per thread: neighbours share grid nodes, so interleaved chunks contend
         share = self.n_particles / (2 * (os.cpu_count() or 1))
         chunk = 2 ** max(6, int(math.floor(math.log2(share)))) if share >= 64 else 64  # power of two
         gpu = self.arch == "cuda"
+        serial = self.serial
         mls = self.settings["gradient"] == "mls"
+        lattice = self.settings["deformation"] == "lattice"
+        dX, dZ = self.L / self.n_px, self.h / self.n_pz
         chunk = 128 if gpu else chunk  # a CUDA block holds at most 1024 threads
 
         @ti.func
@@ -339,21 +399,24 @@ class TaichiMpm(Backend):
             k = p_bin[p]
             M = p_mass * ti.Matrix.identity(float, 2)
             if ti.static(fluid):
-                M += added_mass(k)
+                M += p_load[p] * added_mass(k)
             tau = kirchhoff(p, bin_moment[k])
             affine = M @ C[p]
             if ti.static(mls):
                 affine += stress_k * tau
-            mom = M @ v[p] + dt * bin_f[k]
+            mom = M @ v[p] + dt * p_load[p] * bin_f[k]
             for i, j in ti.static(ti.ndrange(3, 3)):
                 off = ti.Vector([i, j])
                 wt = w[i][0] * w[j][1]
                 val = wt * (mom + affine @ ((off - fx) * dx))
+                gw = grad(w, fx, i, j)
                 if ti.static(not mls):
-                    val -= dt * p_vol * tau @ grad(w, fx, i, j)
+                    val -= dt * p_vol * tau @ gw
                 add(grid, base + off, ti.Vector([val[0], val[1], wt * p_mass]), shared)
+                if ti.static(n_boxes > 0):
+                    add(grid_n, base + off, p_mass * gw, shared)
                 if ti.static(fluid):
-                    Ma = added_mass(k)
+                    Ma = p_load[p] * added_mass(k)
                     add(grid_a, base + off, wt * ti.Vector([Ma[0, 0], Ma[0, 1], Ma[1, 1]]), shared)
 
         @ti.func
@@ -370,37 +433,69 @@ class TaichiMpm(Backend):
             if ti.static(gpu):  # thousands of GPU threads: one particle each, atomic adds
                 for p in range(n_p):
                     scatter(p, True)
+            elif ti.static(serial):  # one thread: nothing is shared
+                for p in range(n_p):
+                    scatter(p, False)
             else:
                 shared = overlap[None]
                 for colour in ti.static(range(2)):
                     ti.loop_config(block_dim=1)
                     for c in range((n_chunks - colour + 1) // 2):
                         first = (2 * c + colour) * chunk_p
-                        for p in range(first, ti.min(first + chunk_p, n_p)):
+                        last = ti.min(first + chunk_p, n_lat)
+                        if last == n_lat:  # the last chunk also scatters the cap behind the block
+                            last = n_p
+                        for p in range(first, last):
                             scatter(p, shared)
 
         @ti.func
-        def box_project(node, vel, mass):
-            """Coulomb-friction boundary of the boxes on one node; returns the new velocity."""
+        def contact_normal(bx, node, toward):
+            """Outward normal [-] of box bx that the node's contact pushes along. Among the faces within
+            the B-spline reach (1.5 dx) of the node, the one most aligned with `toward` (unit, from the
+            node into the finger); at a corner of two such faces, `toward` itself where it lies in their
+            normal quadrant (a convex edge pushes along the finger's normal). Without a direction or a
+            face in reach: the nearest face."""
+            gaps = ti.Vector([node[0] - bx[0], bx[1] - node[0], node[1] - bx[2], bx[3] - node[1]])
+            normals = ti.Matrix([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+            nearest = 0
+            for f in ti.static(range(1, 4)):
+                if gaps[f] < gaps[nearest]:
+                    nearest = f
+            nrm = ti.Vector([normals[nearest, 0], normals[nearest, 1]])
+            if toward.norm_sqr() > 0:
+                best = -2.0
+                for f in ti.static(range(4)):
+                    nf = ti.Vector([normals[f, 0], normals[f, 1]])
+                    if gaps[f] < reach and nf.dot(toward) > best:
+                        best, nrm = nf.dot(toward), nf
+                for fx_ in ti.static(range(2)):
+                    for fz_ in ti.static(range(2, 4)):
+                        if gaps[fx_] < reach and gaps[fz_] < reach:
+                            if toward[0] * normals[fx_, 0] >= 0 and toward[1] * normals[fz_, 1] >= 0:
+                                nrm = toward
+            return nrm
+
+        @ti.func
+        def box_project(node, vel, Mg, toward):
+            """Coulomb-friction boundary of the boxes on one node of mass tensor Mg [kg]: the impulse on
+            the node lies in the friction cone about the contact normal (with added mass, Mg is
+            anisotropic, so a purely normal velocity change would need a tangential push); returns the
+            new velocity."""
             out = vel
             for q in range(n_boxes):
                 bx = boxes[q]
                 if bx[0] <= node[0] <= bx[1] and bx[2] <= node[1] <= bx[3]:
-                    gaps = ti.Vector([node[0] - bx[0], bx[1] - node[0], node[1] - bx[2], bx[3] - node[1]])
-                    nrm = ti.Vector([-1.0, 0.0])
-                    g = gaps[0]
-                    if gaps[1] < g:
-                        g, nrm = gaps[1], ti.Vector([1.0, 0.0])
-                    if gaps[2] < g:
-                        g, nrm = gaps[2], ti.Vector([0.0, -1.0])
-                    if gaps[3] < g:
-                        g, nrm = gaps[3], ti.Vector([0.0, 1.0])
+                    nrm = contact_normal(bx, node, toward)
                     vn = out.dot(nrm)
                     if vn < 0:
-                        vt = out - vn * nrm
-                        speed = vt.norm()
-                        slip = ti.max(0.0, 1.0 + bx[4] * vn / ti.max(speed, 1e-30))
-                        out = vt * slip
+                        tng = ti.Vector([-nrm[1], nrm[0]])
+                        Minv = (Mg / Mg[0, 0]).inverse() / Mg[0, 0]  # det(Mg) = m^2 underflows f32 at small m
+                        J = -(Mg @ out)  # the impulse that stops the node (sticking)
+                        jt = J.dot(tng)
+                        if ti.abs(jt) > bx[4] * J.dot(nrm):  # outside the cone: slide, |J_t| = mu J_n
+                            d = nrm + bx[4] * ti.math.sign(jt) * tng
+                            J = (-vn / nrm.dot(Minv @ d)) * d
+                        out = out + Minv @ J
             return out
 
         @ti.func
@@ -418,15 +513,19 @@ class TaichiMpm(Backend):
                             Mg = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
                             vel = Mg.inverse() @ mom
                         node = (I - origin) * dx
-                        if node[0] <= 0 and ti.abs(node[1]) <= half_h + dx:
+                        if I[0] <= clamp_i and ti.abs(node[1]) <= half_h + dx:
                             vel = ti.Vector([0.0, 0.0])  # clamp
                         if ti.static(n_boxes > 0):
-                            new = box_project(node, vel, m)
+                            Mn = m * ti.Matrix.identity(float, 2)
+                            if ti.static(fluid):
+                                a = grid_a[I]
+                                Mn = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
+                            g = grid_n[I]
+                            toward = ti.Vector([0.0, 0.0])
+                            if g.norm() > 1e-6 * m * inv_dx:
+                                toward = -g.normalized()
+                            new = box_project(node, vel, Mn, toward)
                             if (new - vel).norm_sqr() > 0:
-                                Mn = m * ti.Matrix.identity(float, 2)
-                                if ti.static(fluid):
-                                    a = grid_a[I]
-                                    Mn = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
                                 box_impulse[None] += Mn @ (vel - new)
                             vel = new
                         if I[0] < 2 or I[0] > n_grid - 3 or I[1] < 2 or I[1] > n_grid - 3:
@@ -440,13 +539,16 @@ class TaichiMpm(Backend):
                 for j in range(col_lo[i], col_hi[i] + 1):
                     I = ti.Vector([i, j])
                     grid[I] = ti.Vector([0.0, 0.0, 0.0])
+                    if ti.static(n_boxes > 0):
+                        grid_n[I] = ti.Vector([0.0, 0.0])
                     if ti.static(fluid):
                         grid_a[I] = ti.Vector([0.0, 0.0, 0.0])
 
         @ti.func
         def g2p():
-            ti.loop_config(block_dim=chunk)
-            for p in x:
+            if ti.static(not serial):
+                ti.loop_config(block_dim=chunk)
+            for p in range(n_p):
                 base, fx, w = stencil(p)
                 new_v = ti.Vector.zero(float, 2)
                 new_C = ti.Matrix.zero(float, 2, 2)
@@ -458,17 +560,41 @@ class TaichiMpm(Backend):
                     g_v = ti.Vector([g[0], g[1]])
                     new_v += wt * g_v
                     new_C += 4 * inv_dx * wt * g_v.outer_product(off - fx)
-                    if ti.static(not mls):
+                    if ti.static(not mls and not lattice):
                         grad_v += g_v.outer_product(grad(w, fx, i, j))
                 if ti.static(mls):
                     grad_v = new_C
                 v[p], C[p] = new_v, new_C
-                F[p] = (ti.Matrix.identity(float, 2) + dt * grad_v) @ F[p]
+                if ti.static(not lattice):
+                    F[p] = (ti.Matrix.identity(float, 2) + dt * grad_v) @ F[p]
                 x[p] += dt * new_v
                 xp = x[p]
                 if not (inside < xp[0] < -inside and inside < xp[1] < -inside):  # also catches NaN
                     x[p] = ti.Vector([0.0, 0.0])  # keeps grid indices valid; advance() raises
                     escaped[None] = 1
+
+        @ti.func
+        def diff(p, a: ti.template(), h):
+            """d x / d X [-] at particle p along lattice axis a (0: x, 1: z; spacing h [m]): central, else
+            second-order one-sided, else first-order; the rest direction where p has no neighbour on it."""
+            m1, p1, m2, p2 = p_nbr[p][4 * a], p_nbr[p][4 * a + 1], p_nbr[p][4 * a + 2], p_nbr[p][4 * a + 3]
+            out = ti.Vector([1.0 - a, ti.cast(a, float)])
+            if m1 >= 0 and p1 >= 0:
+                out = (x[p1] - x[m1]) / (2 * h)
+            elif p1 >= 0 and p2 >= 0:
+                out = (-3.0 * x[p] + 4.0 * x[p1] - x[p2]) / (2 * h)
+            elif m1 >= 0 and m2 >= 0:
+                out = (3.0 * x[p] - 4.0 * x[m1] + x[m2]) / (2 * h)
+            elif p1 >= 0:
+                out = (x[p1] - x[p]) / h
+            elif m1 >= 0:
+                out = (x[p] - x[m1]) / h
+            return out
+
+        @ti.func
+        def lattice_F():
+            for p in range(n_p):
+                F[p] = ti.Matrix.cols([diff(p, 0, dX), diff(p, 1, dZ)])
 
         @ti.func
         def gather():
@@ -483,6 +609,11 @@ class TaichiMpm(Backend):
                     base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
                     lo = ti.min(lo, base)
                     hi = ti.max(hi, base + 2)
+                if k == n_b - 1:  # the cap's nodes belong to the last bin's band
+                    for p in range(n_lat, n_p):
+                        base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                        lo = ti.min(lo, base)
+                        hi = ti.max(hi, base + 2)
                 bin_sum[k] = acc
                 bin_box[k] = ti.Vector([lo[0], hi[0], lo[1], hi[1]])
 
@@ -574,13 +705,28 @@ class TaichiMpm(Backend):
                     force += p_ma * rate * (-bin_u[k].dot(tk) * bin_n[k] - vn * tk)
                 bin_f[k] = force
 
-        @ti.kernel
-        def k_step(moment: float):
+        @ti.func
+        def step(moment):
             clear_grid()
             p2g()
             grid_update()
             g2p()
+            if ti.static(lattice):
+                lattice_F()
             bins(moment)
+
+        @ti.kernel
+        def k_step(moment: float):
+            step(moment)
+
+        @ti.kernel
+        def k_block(moments: ti.types.ndarray(), n: int, theta0: float, slope: float) -> float:
+            """n steps in one launch, on one thread; step s's actuator moment is moments[s] (exact in t at
+            the block's start angle theta0) plus slope [N*m/rad] times the tip angle's change since."""
+            ti.loop_config(serialize=True)
+            for s in range(n):
+                step(moments[s] + slope * (theta[None] - theta0))
+            return theta[None]
 
         @ti.kernel
         def k_reset():
@@ -592,7 +738,7 @@ class TaichiMpm(Backend):
                 box_impulse[None] = ti.Vector([0.0, 0.0])
             bins(0.0)
 
-        self._k_step, self._k_reset = k_step, k_reset
+        self._k_step, self._k_block, self._k_reset = k_step, k_block, k_reset
 
     # ------------------------------------------------------------------ protocol
     def _check_alive(self) -> None:
@@ -607,16 +753,28 @@ class TaichiMpm(Backend):
         target = int(round(t_s / self.dt))
         if target <= self.t_step:
             return
-        step, moment, theta, dt, tip = self._k_step, self.act.moment, self.theta_now, self.dt, self.theta
+        moment, theta, dt = self.act.moment, self.theta_now, self.dt
         if self.n_boxes:
             self.box_impulse.from_numpy(self._real(np.zeros(2)))
         t0, clock, spent = time.perf_counter(), time.perf_counter, 0.0
-        for n in range(self.t_step, target):
-            couple = moment(n * dt, theta)  # the actuator model is adapter time
-            t1 = clock()
-            step(couple)
-            theta = tip[None]  # the actuator sees this step's own tip angle (reading it syncs the kernels)
-            spent += clock() - t1
+        if self.serial:
+            moments = np.zeros(BLOCK, dtype=np.float64 if self.precision == "f64" else np.float32)
+            for first in range(self.t_step, target, BLOCK):
+                n = min(BLOCK, target - first)
+                for k in range(n):  # the actuator model is adapter time
+                    moments[k] = moment((first + k) * dt, theta)
+                slope = (moment(first * dt, theta + 1e-6) - moments[0]) / 1e-6
+                t1 = clock()
+                theta = self._k_block(moments, n, theta, slope)
+                spent += clock() - t1
+        else:
+            step, tip = self._k_step, self.theta
+            for n in range(self.t_step, target):
+                couple = moment(n * dt, theta)
+                t1 = clock()
+                step(couple)
+                theta = tip[None]  # the actuator sees this step's own tip angle (reading it syncs the kernels)
+                spent += clock() - t1
         self.step_wall_s += time.perf_counter() - t0
         self.engine.s += spent
         if self.n_boxes:  # mean force of the finger on the boxes over this call's interval

@@ -51,9 +51,9 @@ output_interval = "0.01 s"
 
 
 def test_table_carries_the_weight():
-    """Gravity on, a frictional table under the whole finger: the table carries the weight, less the
-    part next to the clamp (within a cell: dx/L = 3.3 %, tolerance 5 %); every step is counted and
-    the particle count reported."""
+    """Gravity on, a frictional table under the whole finger: the table carries the weight, less at most
+    the part the clamp's held nodes reach (nodes to x = dx / 2, B-spline support 1.5 dx: the particles
+    at x < 2 dx, 2 dx / L = 6.7 %); every step is counted and the particle count reported."""
     body = """
 [actuator]
 model = "constant_moment"
@@ -70,9 +70,9 @@ output_interval = "0.02 s"
     with Session(sc, "taichi_mpm", {"cells_per_thickness": 3}) as run:
         for t in output_times(sc):
             force = run.step_to(t)["contact_force_n"]
-        dt, particles = run.backend.dt, run.backend.n_particles
+        dt, particles, dx = run.backend.dt, run.backend.n_particles, run.backend.dx
     weight = sc.finger.mass_per_length * sc.finger.length * 9.81
-    assert force[2] == pytest.approx(-weight, rel=0.05)
+    assert -1.01 * weight < force[2] < -weight * (1 - 2 * dx / sc.finger.length)
     assert abs(force[0]) < 0.05 * weight
     assert run.trace.steps == int(round(sc.simulation.duration / dt))
     assert run.trace.extra_metrics["particles"] == particles > 0
@@ -112,8 +112,6 @@ def _settled(scenario_text: str) -> tuple[object, object]:
         return sc, run.backend.observe()
 
 
-@pytest.mark.xfail(strict=True, reason="measured +6.1 % at the defaults (+5.0 % at 6 cells/h, +3.9 % with 4 "
-                   "particles per cell): particle quadrature and a time-step dependence remain (doc, Gravity)")
 def test_heavy_strip_sags_as_the_elastica():
     """A soft strip clamped horizontally under its weight, q L^3 / EI = 4.4 (large deflection): the tip
     sinks within 3 % of the heavy elastica's. Settled: 0.8 s is over two periods of the first mode at
@@ -197,7 +195,7 @@ def test_grid_band_covers_every_particle_stencil():
         b, narrower = run.backend, False
         for t in output_times(sc):
             run.step_to(t, observe=False)
-            base = np.floor(b.x.to_numpy().astype(np.float64) / b.dx + b.n0 - 0.5).astype(int)
+            base = np.floor(b.x.to_numpy().astype(np.float64) / b.dx + np.array(b.origin) - 0.5).astype(int)
             lo, hi, (i0, i1, j0, j1) = b.col_lo.to_numpy(), b.col_hi.to_numpy(), b.bbox.to_numpy()
             for di in range(3):
                 i = base[:, 0] + di
@@ -207,6 +205,21 @@ def test_grid_band_covers_every_particle_stencil():
             narrower |= band < 0.8 * (i1 - i0 + 1) * (j1 - j0 + 1)
         assert math.degrees(b.theta_now) > 90
     assert narrower
+
+
+def test_serial_blocks_follow_the_per_step_launches():
+    """The serial schedule runs up to 64 steps per launch with the actuator moment exact in time and
+    linear in the tip angle's change within the block; the parallel one launches each step with the
+    moment at the last step's angle. A flexor (angle-dependent moment) bending the default finger: the
+    two tip-angle histories agree within 0.2 % of the largest angle."""
+    with open(spec.resolve("fold_inflation"), "rb") as fh:
+        text = tomllib.load(fh)
+    sc = spec.from_dict({**text, "simulation": {"duration": "0.3 s", "output_interval": "0.05 s"}})
+    tips = {}
+    for schedule in ("serial", "parallel"):
+        with Session(sc, "taichi_mpm", {"cells_per_thickness": 2, "schedule": schedule}) as run:
+            tips[schedule] = np.array([run.step_to(t)["tip_angle_rad"] for t in output_times(sc)])
+    assert np.abs(tips["serial"] - tips["parallel"]).max() < 2e-3 * np.abs(tips["parallel"]).max()
 
 
 def test_a_second_precision_releases_the_first_model_with_a_clear_error():
@@ -221,3 +234,20 @@ def test_a_second_precision_releases_the_first_model_with_a_clear_error():
             assert any("re-initialised" in n for n in second.backend.notes)
         with pytest.raises(RuntimeError, match="re-initialised Taichi"):
             first.step_to(0.02)
+
+
+def test_underwater_contact_stays_in_the_friction_cone():
+    """grasp_cube_underwater (mu = 0.2, added mass twice the finger's own) with the square tip, whose
+    own particles (carrying the added mass) touch the cube: its top face pushes the finger within the
+    Coulomb cone, |F_x| <= mu |F_z|, at every output while in contact. A node of anisotropic mass
+    tensor m I + m_a n n^T stopped along the face normal needs an impulse outside that cone (measured
+    0.99 |F_z| before, the tip then slid off the cube to 149 deg); the boundary's impulse lies in it."""
+    with open(spec.resolve("grasp_cube_underwater"), "rb") as fh:
+        text = tomllib.load(fh)
+    sc = spec.from_dict({**text, "finger": {"tip": "square"}})
+    mu = sc.obstacles[0].friction
+    with Session(sc, "taichi_mpm", {"cells_per_thickness": 2}) as run:
+        forces = np.array([run.step_to(t)["contact_force_n"] for t in output_times(sc)])
+    pressing = -forces[:, 2] > 0.01  # [N]
+    assert pressing.sum() > 10
+    assert (np.abs(forces[pressing, 0]) <= mu * np.abs(forces[pressing, 2]) * (1 + 1e-6)).all()
