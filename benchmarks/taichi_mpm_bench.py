@@ -80,8 +80,10 @@ def job_gravity(case: str, settings: dict) -> dict:
             "sag_m": -float(obs.z_m[-1]), "ref_sag_m": -ref["shape"]["z_m"][-1]}
 
 
-GRAVITY_SETTINGS = [{"gradient": "mls", "cells_per_thickness": 4, "cfl": 0.5, "precision": "f64"}, {},
-                    {"cells_per_thickness": 6}, {"particles_per_cell": 4}, {"cfl": 0.2}]
+GRAVITY_SETTINGS = [{"gradient": "mls", "cells_per_thickness": 4, "cfl": 0.5, "precision": "f64",
+                     "deformation": "integrated", "clamp": "nodes", "schedule": "parallel"}, {},
+                    {"deformation": "integrated"}, {"clamp": "nodes"}, {"cells_per_thickness": 3},
+                    {"cells_per_thickness": 6}]
 
 
 def gravity_section(rows: list[dict], command: str) -> list[str]:
@@ -326,8 +328,10 @@ def study(quick: bool) -> dict:
 
 
 OLD_DEFAULTS = {"cells_per_thickness": 4, "particles_per_cell": 3, "cfl": 0.5, "gradient": "mls",
-                "precision": "f64"}  # the defaults before the gradient fix and the speed study
-COMPARED = ("fold_inflation", "grasp_cube", "underwater_drag")
+                "precision": "f64", "deformation": "integrated", "clamp": "nodes",
+                "schedule": "parallel"}  # the defaults when the runtime issue was filed
+COMPARED = ("fold_inflation", "grasp_cube", "grasp_cube_friction", "grasp_cube_underwater", "wrap_edge",
+            "underwater_drag", "underwater_release")
 
 
 def compare(scenarios=COMPARED, candidate: dict | None = None) -> list[dict]:
@@ -362,13 +366,21 @@ def compare_section(rows: list[dict], command: str) -> list[str]:
            f"Old: {old}. New: cells_per_thickness = {rows[0]['new']['cells']}, "
            f"precision = {rows[0]['new']['precision']}, {new}. RTF = simulated time / stepping wall time "
            "(JIT excluded); the error is the final tip angle's against the static elastica reference.", "",
-           "| scenario | old RTF | new RTF | ratio | old tip error [%] | new tip error [%] | old / new particles "
-           "| new precision |", "|---|---|---|---|---|---|---|---|"]
+           "| scenario | old RTF | new RTF | ratio | old tip error [%] | new tip error [%] | old force error [%] "
+           "| new force error [%] | old / new particles | new precision |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         o, n = r["old"], r["new"]
         out.append(f"| {r['kind']} | {_rtf(o):.4f} | {_rtf(n):.4f} | {_rtf(n) / _rtf(o):.2f} | {_err(o):+.2f} | "
-                   f"{_err(n):+.2f} | {o['particles']} / {n['particles']} | {n['used_precision']} |")
+                   f"{_err(n):+.2f} | {_force_err(o)} | {_force_err(n)} | {o['particles']} / {n['particles']} | "
+                   f"{n['used_precision']} |")
     return out + ["", "<!-- /compare -->"]
+
+
+def _force_err(r: dict) -> str:
+    """Error [%] of the contact force's magnitude against the reference's, or a dash."""
+    if r["force"] is None:
+        return "—"
+    return f"{100 * (np.linalg.norm(r['force']) / np.linalg.norm(r['ref_force']) - 1):+.1f}"
 
 
 def _err(r: dict) -> float:
@@ -390,29 +402,28 @@ def _acc_rows(rows: list[dict]) -> list[str]:
 def write_doc(res: dict, command: str) -> None:
     import taichi
 
-    lines = DOC.read_text(encoding="utf-8").split("<!-- measured -->")[0] if DOC.exists() else ""
-    out = [lines.rstrip(), "<!-- measured -->", "",
+    out = ["<!-- measured -->", "",
            f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {platform.machine()} "
            f"(shared 2-core machine), taichi {'.'.join(map(str, taichi.__version__))}, "
            f"command `{command}`.", "",
            "### Uniform moment without gravity against the circular arc",  "",
            "Default finger (L/h = 16.7), moment ramped over 0.1 s to a 90 deg arc, damping ratio 0.5, "
-           "tip angle at 0.5 s; defaults (3 particles per cell, cfl 0.3, f64) unless the row says.", ""]
+           "tip angle at 0.5 s; defaults (3 particles per cell, cfl 0.5, f64) unless the row says.", ""]
     out += _acc_rows(res["arc"] + res["variants"])
     out += ["", "### Shipped scenarios against the elastica reference (final time)", ""]
     out += _acc_rows(res["shipped"])
     out += ["", "### Throughput: adapter `advance()` vs the mpm99 step, same particle count, same process", "",
             "| cells / h | precision | particles | adapter [M particle-steps/s] | mpm99 step [M particle-steps/s] "
             "| ratio | JIT adapter [s] | JIT mpm99 [s] |", "|---|---|---|---|---|---|---|---|"]
-    notes = ["", "The adapter runs `fold_inflation` (actuator moment evaluated in Python and the tip "
-             "angle read back every step); the mpm99 step runs in the same precision (the process's "
+    notes = ["", "The adapter runs `fold_inflation` (actuator moment evaluated in Python for every step, "
+             "the steps launched in serial blocks); the mpm99 step runs in the same precision (the process's "
              "`default_fp`); best of three alternating trials each. Shipped scenarios at the default "
-             "resolution; the grasp reference assumes a rounded tip, the MPM finger has a square end."]
+             "resolution; the grasp finger's rounded tip is a cap of particles."]
     for r in res["speed"]:
         out.append(f"| {r['cells']} | {r['precision']} | {r['particles']} | {r['ours'] / 1e6:.2f} | "
                    f"{r['mpm99'] / 1e6:.2f} | {r['ours'] / r['mpm99']:.2f} | {r['jit_ours_s']:.2f} | "
                    f"{r['jit_mpm99_s']:.2f} |")
-    DOC.write_text("\n".join(out + notes) + "\n", encoding="utf-8")
+    write_section("measured", out + notes + ["", "<!-- /measured -->"])
 
 
 def main() -> int:

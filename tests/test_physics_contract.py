@@ -215,12 +215,11 @@ TOLERANCES = {
                          scenario=dict(finger=dict(length=0.06, thickness=0.006), zeta=0.5, duration=0.25,
                                        interval=0.01, moment=(sink_moment(0.003), 0.05),
                                        box=(("20 mm", "40 mm", "20 mm"), ("65 mm", "0 mm", "-13 mm"))))],
-        # measured -F_z 47 % under R, |F_x| / |F_z| 12 (a 2 mm edge is 1.2 cells wide at dx = h / 3)
         # the 2 mm edge spans 1.2 cells of dx = h / 3: refused (measured: no force frictionless, 0.61 R with
-        # friction); a 4 mm one (2.4 cells) measured -3.4 % against its far end (-1.5 % is the friction
-        # couple), -1.4 % frictionless: the grid's Coulomb boundary, outside the 3 % of the other engines
+        # friction); a 4 mm one (2.4 cells) measured -0.2 % against its far end, |F_x| / |F_z| 0.28 (-60 %
+        # and |F_x| / |F_z| 22 when the nodes just inside its side face took that face's normal)
         "propped_friction": [dict(settings={"cells_per_thickness": 3}, scenario=knife(), unsupported="under 2 grid cells"),
-                             dict(settings={"cells_per_thickness": 3}, force=0.04, contact=(0.0705, 0.0745),
+                             dict(settings={"cells_per_thickness": 3}, force=0.03, contact=(0.0705, 0.0745),
                                   scenario=knife(box=(("4 mm", "40 mm", "10 mm"), KNIFE_BOX[1])))],
         "unshipped": dict(settings={"cells_per_thickness": 3}, note="drag"),
     },
