@@ -173,8 +173,11 @@ def _refused(host: str, port: int) -> bool:
 
 def test_live_viewer_serves_on_loopback_until_ctrl_c(run_dir):
     started, port = time.monotonic(), _free_port()
+    # SIGINT at its default in the child: a suite started in the background (`make test &`) ignores it,
+    # the child would inherit that, and Python then installs no KeyboardInterrupt
     proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", "view", str(run_dir), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         url = None
         while url is None and time.monotonic() - started < 15:
