@@ -643,22 +643,23 @@ class TaichiMpm(Backend):
                     for i in range(bk[0], bk[1] + 1):
                         col_lo[i] = ti.min(col_lo[i], bk[2])
                         col_hi[i] = ti.max(col_hi[i], bk[3])
-                overlap[None] = 0
-                for c in range(n_chunks):
-                    cb = ti.Vector([n_grid, -1, n_grid, -1])
-                    for k in range(c * chunk_bins, ti.min((c + 1) * chunk_bins, n_b)):
-                        cb = ti.Vector([ti.min(cb[0], bin_box[k][0]), ti.max(cb[1], bin_box[k][1]),
-                                        ti.min(cb[2], bin_box[k][2]), ti.max(cb[3], bin_box[k][3])])
-                    chunk_box[c] = cb
-                for k1 in range(n_b):  # same-colour chunks sharing nodes: bins against chunk boxes first
-                    c1 = k1 // chunk_bins
-                    c2 = c1 + 2
-                    while c2 < n_chunks:
-                        if meets(bin_box[k1], chunk_box[c2]):
-                            for k2 in range(c2 * chunk_bins, ti.min((c2 + 1) * chunk_bins, n_b)):
-                                if meets(bin_box[k1], bin_box[k2]):
-                                    overlap[None] = 1
-                        c2 += 2
+                if ti.static(not serial and not gpu):  # only the two-colour P2G reads `overlap`
+                    overlap[None] = 0
+                    for c in range(n_chunks):
+                        cb = ti.Vector([n_grid, -1, n_grid, -1])
+                        for k in range(c * chunk_bins, ti.min((c + 1) * chunk_bins, n_b)):
+                            cb = ti.Vector([ti.min(cb[0], bin_box[k][0]), ti.max(cb[1], bin_box[k][1]),
+                                            ti.min(cb[2], bin_box[k][2]), ti.max(cb[3], bin_box[k][3])])
+                        chunk_box[c] = cb
+                    for k1 in range(n_b):  # same-colour chunks sharing nodes: bins against chunk boxes first
+                        c1 = k1 // chunk_bins
+                        c2 = c1 + 2
+                        while c2 < n_chunks:
+                            if meets(bin_box[k1], chunk_box[c2]):
+                                for k2 in range(c2 * chunk_bins, ti.min((c2 + 1) * chunk_bins, n_b)):
+                                    if meets(bin_box[k1], bin_box[k2]):
+                                        overlap[None] = 1
+                            c2 += 2
                 d0 = bin_c[1] - bin_c[0]
                 phi = ti.atan2(-d0[1], d0[0])
                 phi_prev = phi
