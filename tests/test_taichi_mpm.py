@@ -1,7 +1,8 @@
 """taichi_mpm against independent values: the weight a table carries (a force balance), the step
 count and particle metric, the refusal of mass scaling in a fluid, a heavy strip's sag and a moment
 against gravity (a clamped heavy elastica solved here with solve_bvp), the CUDA path against the
-CPU (where a CUDA device is present) and the clear error after a re-initialisation. The arc, the propped
+CPU (where a CUDA device is present), the serial step blocks against per-step launches, the grid band,
+the clear error after a re-initialisation and the Coulomb cone of an underwater contact. The arc, the propped
 cantilever and an unshipped spec are in test_physics_contract.py.
 
 Cases share one ti.init where their precision agrees (the backend initialises Taichi once per
