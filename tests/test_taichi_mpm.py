@@ -9,6 +9,7 @@ Cases share one ti.init where their precision agrees (the backend initialises Ta
 process); the gravity cases run at the default resolution, the others on coarse grids.
 """
 import ctypes
+import dataclasses
 import json
 import math
 import subprocess
@@ -213,9 +214,8 @@ def test_serial_blocks_follow_the_per_step_launches():
     linear in the tip angle's change within the block; the parallel one launches each step with the
     moment at the last step's angle. A flexor (angle-dependent moment) bending the default finger: the
     two tip-angle histories agree within 0.2 % of the largest angle."""
-    with open(spec.resolve("fold_inflation"), "rb") as fh:
-        text = tomllib.load(fh)
-    sc = spec.from_dict({**text, "simulation": {"duration": "0.3 s", "output_interval": "0.05 s"}})
+    sc = spec.load(spec.resolve("fold_inflation"))
+    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, duration=0.3, output_interval=0.05))
     tips = {}
     for schedule in ("serial", "parallel"):
         with Session(sc, "taichi_mpm", {"cells_per_thickness": 2, "schedule": schedule}) as run:
@@ -243,9 +243,8 @@ def test_underwater_contact_stays_in_the_friction_cone():
     Coulomb cone, |F_x| <= mu |F_z|, at every output while in contact. A node of anisotropic mass
     tensor m I + m_a n n^T stopped along the face normal needs an impulse outside that cone (measured
     0.99 |F_z| before, the tip then slid off the cube to 149 deg); the boundary's impulse lies in it."""
-    with open(spec.resolve("grasp_cube_underwater"), "rb") as fh:
-        text = tomllib.load(fh)
-    sc = spec.from_dict({**text, "finger": {"tip": "square"}})
+    sc = spec.load(spec.resolve("grasp_cube_underwater"))
+    sc = dataclasses.replace(sc, finger=dataclasses.replace(sc.finger, tip="square"))
     mu = sc.obstacles[0].friction
     with Session(sc, "taichi_mpm", {"cells_per_thickness": 2}) as run:
         forces = np.array([run.step_to(t)["contact_force_n"] for t in output_times(sc)])
