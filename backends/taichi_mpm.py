@@ -7,8 +7,9 @@ gradient is the finite difference of its lattice neighbours' positions (or, opti
 integrated one). The actuator moment is an active nominal stress along the material fibre in two
 outer layers, a couple with no net axial force. Bending viscosity, drag, added mass and buoyancy
 act through a centreline recovered every step from the particles (bins by rest x). The clamp holds
-the grid so that the velocity vanishes for x <= 0; each box obstacle is a grid boundary with Coulomb
-friction whose removed momentum is the contact force; a rounded tip is a cap of particles.
+the grid so that the velocity vanishes for x <= 0. A particle whose surface touches a box obstacle is a
+Coulomb point contact, its impulse spread to the grid by its own weights (projected Gauss-Seidel); the
+impulses are the contact force. A rounded tip is a cap of particles.
 """
 
 import math
@@ -23,8 +24,10 @@ from trhbench.fields import Choice, Integer, Quantity
 
 _TAICHI = {"generation": 0}  # this process's ti.init: "want" {arch, precision}, "got" arch, "generation"
 MAX_BOXES = 8  # obstacles a compiled kernel holds; more raise Unsupported
+BIG = 1e30  # [m] the gap of a particle touching nothing
+SWEEPS = 4  # Gauss-Seidel sweeps of the particle contacts per step (warm started)
 BLOCK = 64  # steps per launch in the serial schedule (the actuator is linearised in the tip angle within one)
-MIN_BOX_CELLS = 2  # grid cells a box must span in x and z for its boundary nodes to hold the finger
+MIN_BOX_CELLS = 2  # grid cells a box must span in x and z for its boundary nodes to hold the finger (contact = grid)
 
 
 def _init_taichi(arch: str, precision: str) -> tuple[str, str]:
@@ -73,6 +76,10 @@ class TaichiMpm(Backend):
                               "positions by finite differences)", ("integrated", "lattice")),
         "clamp": Choice("face", "face: grid shifted half a cell so the velocity vanishes at x <= 0; nodes: "
                         "nodes x <= 0 held (velocity nonzero up to x = 0)", ("face", "nodes")),
+        "contact": Choice("particles", "box contact: particles (each surface particle touching a box is a "
+                          "Coulomb point contact at the finger's surface, solved on the grid) or grid (the "
+                          "nodes inside a box are held: the particles feel it up to 1.5 dx away)",
+                          ("particles", "grid")),
         "schedule": Choice("auto", "kernel launches: serial (blocks of up to 64 steps per launch, one "
                            "thread), parallel (one multi-threaded launch per step) or auto (serial on the CPU, "
                            "parallel on CUDA)", ("auto", "serial", "parallel")),
@@ -122,12 +129,12 @@ class TaichiMpm(Backend):
         if len(physics.in_plane_boxes(sc)) > MAX_BOXES:
             raise Unsupported(f"more than {MAX_BOXES} obstacles across the finger's width")
         dx = sc.finger.thickness / st["cells_per_thickness"]
-        for b in physics.in_plane_boxes(sc):
+        for b in physics.in_plane_boxes(sc) if st["contact"] == "grid" else ():
             across = min(b.x_hi - b.x_lo, b.z_hi - b.z_lo)
             if across < MIN_BOX_CELLS * dx:  # measured: a 2 mm edge on a 1.67 mm grid carried no force
                 raise Unsupported(f"obstacle {b.index} is {across * 1e3:.3g} mm across, under {MIN_BOX_CELLS} grid "
                                   f"cells (dx = {dx * 1e3:.3g} mm): the grid boundary cannot resolve it; "
-                                  f"cells_per_thickness >= {math.ceil(MIN_BOX_CELLS * sc.finger.thickness / across)} would")
+                                  f"cells_per_thickness >= {math.ceil(MIN_BOX_CELLS * sc.finger.thickness / across)} or contact = particles would")
 
     def _geometry(self) -> None:
         """Grid spacing, domain, bins and particle lattice [m]."""
@@ -205,11 +212,19 @@ class TaichiMpm(Backend):
         self.p_bin, self.p_act = ti.field(int, n), ti.field(float, n)
         self.p_load = ti.field(float, n)  # 1 for the block's particles, 0 for a rounded tip's cap
         self.p_nbr = ti.Vector.field(8, int, n)  # lattice neighbours (see _lattice)
+        self.p_nrm = ti.Vector.field(2, float, n)  # rest outward normal of a surface particle, else zero
         self.grid = vec(3, float, (g, g))  # momentum [kg*m/s] then velocity [m/s] (x, z), and mass [kg]
         self.chunk_box = ti.Vector.field(4, int, self.n_chunks)  # node range of each P2G chunk
         self.overlap = ti.field(int, ())  # 1 when same-colour particle chunks share grid nodes
         self.grid_a = vec(3, float, (g, g))  # added-mass tensor (xx, xz, zz) [kg]
         self.grid_n = vec(2, float, (g, g))  # mass gradient sum m_p grad w [kg/m]: -it points into the finger
+        self.c_p, self.n_c = ti.field(int, n), ti.field(int, ())  # particles touching a box this step, count
+        self.c_n, self.c_mu = vec(2, float, n), ti.field(float, n)  # their contact normal [-], friction [-]
+        self.c_vmin = ti.field(float, n)  # and the least normal velocity [m/s] each may have
+        self.p_gap = ti.field(float, n)  # gap [m] of each particle's centre to the box it touches (BIG: none)
+        self.cell_gap, self.cell_p = ti.field(float, (g, g)), ti.field(int, (g, g))  # nearest gap, its particle
+        self.p_lam = vec(2, float, n)  # normal, tangential contact impulse [N*s] of each particle's last step
+        self.grid_inv = vec(3, float, (g, g))  # inverse mass tensor (xx, xz, zz) [1/kg], zero where held
         self.bin_sum = vec(4, float, nb)  # sums of x, z, vx, vz over a bin's particles
         self.bin_c, self.bin_u = vec(2, float, nb), vec(2, float, nb)  # centre [m], velocity [m/s]
         self.bin_n = vec(2, float, nb)  # unit normal (x, z)
@@ -264,6 +279,11 @@ class TaichiMpm(Backend):
         # the cap is contact geometry: no weight, fluid load or viscous force (the reference's rod ends at L)
         self.p_load.from_numpy(self._real(block))
         self.p_nbr.from_numpy(self.nbr.astype(np.int32))
+        # a particle lacking a lattice neighbour on a side is on the surface there: its rest outward normal
+        missing = self.nbr[:, [0, 1, 4, 5]] < 0  # -x, +x, -z, +z
+        out = missing.astype(float) @ np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+        norm = np.linalg.norm(out, axis=1, keepdims=True)
+        self.p_nrm.from_numpy(self._real(np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)))
         self.damp_op.from_numpy(self._real(np.pad(self.damping, ((0, 1), (0, 1)))))
         boxes = np.zeros((MAX_BOXES, 5))
         for k, b in enumerate(physics.in_plane_boxes(self.scenario)):
@@ -311,7 +331,10 @@ class TaichiMpm(Backend):
             self.notes.append(f"mass scaling x{st['mass_scale']:g} on the inertia (weight unscaled): "
                               "quasi-static results only, dynamics slowed")
         if self.scenario.obstacles:
-            self.notes.append("contact force: momentum the box boundaries remove, averaged over each advance() interval")
+            self.notes.append(("contact: Coulomb point contacts at the surface particles (one per grid cell), "
+                               f"{SWEEPS} Gauss-Seidel sweeps a step, warm started" if st["contact"] == "particles"
+                               else "contact: nodes inside a box held (Coulomb)")
+                              + "; force: the impulses, averaged over each advance() interval")
         if self.n_particles > self.n_lattice:
             self.notes.append(f"rounded tip: {self.n_particles - self.n_lattice} cap particles beyond x = L "
                               "(inertia, no weight or fluid load: the reference's rod ends at L)")
@@ -334,6 +357,8 @@ class TaichiMpm(Backend):
         x, v, C, F = self.x, self.v, self.C, self.F
         p_bin, p_act = self.p_bin, self.p_act
         grid, grid_a, grid_n, overlap, chunk_box = self.grid, self.grid_a, self.grid_n, self.overlap, self.chunk_box
+        c_p, n_c, c_n, c_mu, p_lam, grid_inv = self.c_p, self.n_c, self.c_n, self.c_mu, self.p_lam, self.grid_inv
+        c_vmin, p_gap, cell_gap, cell_p = self.c_vmin, self.p_gap, self.cell_gap, self.cell_p
         n_chunks, chunk_p, chunk_bins = self.n_chunks, self.chunk_bins * self.n_lattice // self.n_bins, self.chunk_bins
         bin_sum, bin_c, bin_u, bin_n, bin_f = self.bin_sum, self.bin_c, self.bin_u, self.bin_n, self.bin_f
         bin_moment, seg_rate, damp_op = self.bin_moment, self.seg_rate, self.damp_op
@@ -349,7 +374,7 @@ class TaichiMpm(Backend):
         fluid, p_ma, drag_k, c_visc = self.fluid, self.p_added_mass, self.drag_k, self.c_visc
         per_bin, ds, half_h = self.n_lattice / self.n_bins, self.ds, self.h / 2
         per_bin_i, n_lat = self.n_lattice // self.n_bins, self.n_lattice
-        p_load, p_nbr = self.p_load, self.p_nbr
+        p_load, p_nbr, p_nrm = self.p_load, self.p_nbr, self.p_nrm
         weight = ti.Vector(list(self.p_weight))
         stress_k = -dt * p_vol * 4 * inv_dx * inv_dx
         reach = 1.5 * dx  # [m] how far into a box the particles outside it touch nodes
@@ -361,6 +386,9 @@ class TaichiMpm(Backend):
         mls = self.settings["gradient"] == "mls"
         lattice = self.settings["deformation"] == "lattice"
         dX, dZ = self.L / self.n_px, self.h / self.n_pz
+        by_particle = self.settings["contact"] == "particles"
+        r_c = 0.5 * min(dX, dZ)  # [m] a particle's reach to its surface: the outer ones sit this far inside it
+        half_w = 0.6 * max(dX, dZ)  # [m] half the surface a particle stands for (neighbours overlap a little)
         chunk = 128 if gpu else chunk  # a CUDA block holds at most 1024 threads
 
         @ti.func
@@ -393,6 +421,53 @@ class TaichiMpm(Backend):
             return p_ma * nk.outer_product(nk)
 
         @ti.func
+        def touch(p):
+            """Whether particle p touches a box: the outward normal [-] of the contact and that box's
+            friction coefficient (the box with the smallest gap; zero normal: none). On a face the
+            particle is a disc of radius r_c. A box corner (a sharp edge in 3-D) meets the finger's
+            surface: a surface particle stands for a flat piece of it, r_c outside the particle and
+            half_w to each side, and the contact pushes along the finger's inward normal there where that
+            lies in the corner's quadrant (between discs a corner would slip r_c into the finger)."""
+            xp = x[p]
+            best, nrm, fr = r_c + r_c, ti.Vector([0.0, 0.0]), 0.0
+            for q in range(n_boxes):
+                bx = boxes[q]
+                d = xp - ti.Vector([ti.min(ti.max(xp[0], bx[0]), bx[1]), ti.min(ti.max(xp[1], bx[2]), bx[3])])
+                gap = d.norm()
+                if gap < 2 * r_c + half_w:  # neither a face nor a corner is in reach beyond
+                    n = ti.Vector([0.0, 0.0])
+                    if gap > 0:
+                        n = d / gap
+                    else:  # the centre is inside: the nearest face, at a negative gap
+                        gaps = ti.Vector([xp[0] - bx[0], bx[1] - xp[0], xp[1] - bx[2], bx[3] - xp[1]])
+                        gap = gaps.min()
+                        if gap == gaps[0]:
+                            n = ti.Vector([-1.0, 0.0])
+                        elif gap == gaps[1]:
+                            n = ti.Vector([1.0, 0.0])
+                        elif gap == gaps[2]:
+                            n = ti.Vector([0.0, -1.0])
+                        else:
+                            n = ti.Vector([0.0, 1.0])
+                        gap = -gap
+                    Np = p_nrm[p]
+                    if Np.norm_sqr() > 0:
+                        Fp = F[p]  # the finger's inward normal -F^-T N (up to det F > 0)
+                        inward = -ti.Vector([Fp[1, 1] * Np[0] - Fp[1, 0] * Np[1],
+                                             Fp[0, 0] * Np[1] - Fp[0, 1] * Np[0]]).normalized()
+                        along = ti.Vector([-inward[1], inward[0]])
+                        for k in range(4):  # corners: -x -z, -x +z, +x -z, +x +z (a runtime loop compiles small)
+                            cx, cz = k // 2, k % 2
+                            if inward[0] * (2 * cx - 1) >= 0 and inward[1] * (2 * cz - 1) >= 0:
+                                rel = xp - ti.Vector([ti.select(cx == 0, bx[0], bx[1]), ti.select(cz == 0, bx[2], bx[3])])
+                                height = rel.dot(inward)  # of the particle above the corner
+                                if -r_c < height < 2 * r_c and ti.abs(rel.dot(along)) < half_w:
+                                    gap, n = height, inward
+                    if gap < best:
+                        best, nrm, fr = gap, n, bx[4]
+            return nrm, fr, best
+
+        @ti.func
         def scatter(p, shared):
             """P2G of particle p; `shared`: another thread may write the same nodes (atomics)."""
             base, fx, w = stencil(p)
@@ -413,7 +488,7 @@ class TaichiMpm(Backend):
                 if ti.static(not mls):
                     val -= dt * p_vol * tau @ gw
                 add(grid, base + off, ti.Vector([val[0], val[1], wt * p_mass]), shared)
-                if ti.static(n_boxes > 0):
+                if ti.static(n_boxes > 0 and not by_particle):
                     add(grid_n, base + off, p_mass * gw, shared)
                 if ti.static(fluid):
                     Ma = p_load[p] * added_mass(k)
@@ -485,17 +560,25 @@ class TaichiMpm(Backend):
             for q in range(n_boxes):
                 bx = boxes[q]
                 if bx[0] <= node[0] <= bx[1] and bx[2] <= node[1] <= bx[3]:
-                    nrm = contact_normal(bx, node, toward)
-                    vn = out.dot(nrm)
-                    if vn < 0:
-                        tng = ti.Vector([-nrm[1], nrm[0]])
-                        Minv = (Mg / Mg[0, 0]).inverse() / Mg[0, 0]  # det(Mg) = m^2 underflows f32 at small m
-                        J = -(Mg @ out)  # the impulse that stops the node (sticking)
-                        jt = J.dot(tng)
-                        if ti.abs(jt) > bx[4] * J.dot(nrm):  # outside the cone: slide, |J_t| = mu J_n
-                            d = nrm + bx[4] * ti.math.sign(jt) * tng
-                            J = (-vn / nrm.dot(Minv @ d)) * d
-                        out = out + Minv @ J
+                    out = cone(out, Mg, contact_normal(bx, node, toward), bx[4])
+            return out
+
+        @ti.func
+        def cone(vel, Mg, nrm, fr):
+            """New velocity of a node of mass tensor Mg [kg] moving at vel into a boundary of outward normal
+            nrm, friction fr: the impulse lies in the friction cone (with added mass, Mg is anisotropic,
+            so a purely normal velocity change would need a tangential push)."""
+            out = vel
+            vn = vel.dot(nrm)
+            if vn < 0:
+                tng = ti.Vector([-nrm[1], nrm[0]])
+                Minv = (Mg / Mg[0, 0]).inverse() / Mg[0, 0]  # det(Mg) = m^2 underflows f32 at small m
+                J = -(Mg @ vel)  # the impulse that stops the node (sticking)
+                jt = J.dot(tng)
+                if ti.abs(jt) > fr * J.dot(nrm):  # outside the cone: slide, |J_t| = mu J_n
+                    d = nrm + fr * ti.math.sign(jt) * tng
+                    J = (-vn / nrm.dot(Minv @ d)) * d
+                out = vel + Minv @ J
             return out
 
         @ti.func
@@ -520,17 +603,141 @@ class TaichiMpm(Backend):
                             if ti.static(fluid):
                                 a = grid_a[I]
                                 Mn = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
-                            g = grid_n[I]
-                            toward = ti.Vector([0.0, 0.0])
-                            if g.norm() > 1e-6 * m * inv_dx:
-                                toward = -g.normalized()
-                            new = box_project(node, vel, Mn, toward)
+                            new = vel
+                            if ti.static(not by_particle):
+                                g = grid_n[I]
+                                toward = ti.Vector([0.0, 0.0])
+                                if g.norm() > 1e-6 * m * inv_dx:
+                                    toward = -g.normalized()
+                                new = box_project(node, vel, Mn, toward)
                             if (new - vel).norm_sqr() > 0:
                                 box_impulse[None] += Mn @ (vel - new)
                             vel = new
+                        held = I[0] <= clamp_i and ti.abs(node[1]) <= half_h + dx
                         if I[0] < 2 or I[0] > n_grid - 3 or I[1] < 2 or I[1] > n_grid - 3:
                             vel = ti.Vector([0.0, 0.0])  # domain wall, never reached by the finger
+                            held = True
                         grid[I] = ti.Vector([vel[0], vel[1], m])
+                        if ti.static(n_boxes > 0 and by_particle):  # for the particle contacts
+                            inv = ti.Vector([1.0 / m, 0.0, 1.0 / m])
+                            if ti.static(fluid):
+                                a = grid_a[I]
+                                s_ = m + a[0]  # scaled: det = m^2 underflows f32 at small m
+                                d = ((m + a[2]) / s_) - (a[1] / s_) ** 2
+                                inv = ti.Vector([(m + a[2]) / s_, -a[1] / s_, 1.0]) / (d * s_)
+                            if held:
+                                inv = ti.Vector([0.0, 0.0, 0.0])
+                            grid_inv[I] = inv
+
+        @ti.func
+        def node_minv(I):
+            """Inverse mass tensor [1/kg] of node I (grid_update's); zero where it is empty or held."""
+            a = grid_inv[I]
+            return ti.Matrix([[a[0], a[1]], [a[1], a[2]]])
+
+        @ti.func
+        def spline(f, i):
+            """Quadratic B-spline weight of stencil node i (0, 1, 2) at fractional coordinate f."""
+            out = 0.5 * (f - 0.5) ** 2
+            if i == 0:
+                out = 0.5 * (1.5 - f) ** 2
+            elif i == 1:
+                out = 0.75 - (f - 1.0) ** 2
+            return out
+
+        @ti.func
+        def probe(p, n, t):
+            """Velocity [m/s] G2P would give particle p, and its mobility [1/kg] along n and t: the
+            velocity change per unit impulse applied at p through its weights; the weight on its free
+            nodes (an impulse's share on held nodes moves nothing). Runtime loops: a small kernel to compile."""
+            base, fx, _w = stencil(p)
+            vp = ti.Vector([0.0, 0.0])
+            kn, kt, wf = 0.0, 0.0, 0.0
+            for i in range(3):
+                for j in range(3):
+                    I = base + ti.Vector([i, j])
+                    wt = spline(fx[0], i) * spline(fx[1], j)
+                    g = grid[I]
+                    vp += wt * ti.Vector([g[0], g[1]])
+                    Minv = node_minv(I)
+                    kn += wt * wt * n.dot(Minv @ n)
+                    kt += wt * wt * t.dot(Minv @ t)
+                    if Minv[0, 0] > 0:
+                        wf += wt
+            return vp, kn, kt, wf
+
+        @ti.func
+        def push(p, imp):
+            """Impulse imp [N*s] at particle p onto its nodes' velocities, spread by its weights."""
+            base, fx, _w = stencil(p)
+            for i in range(3):
+                for j in range(3):
+                    I = base + ti.Vector([i, j])
+                    dv = spline(fx[0], i) * spline(fx[1], j) * (node_minv(I) @ imp)
+                    g = grid[I]
+                    grid[I] = ti.Vector([g[0] + dv[0], g[1] + dv[1], g[2]])
+
+        @ti.func
+        def particle_contacts():
+            """Coulomb contact of the particles touching a box, each a point constraint on the velocity
+            G2P gives it (v.n >= 0, |J_t| <= mu J_n), solved by projected Gauss-Seidel on the grid, warm
+            started from each particle's impulse of the step before. Acting through its own weights, a
+            particle's impulse is a point force: the neighbours it shares nodes with stay free to approach
+            the box until they touch it (a wall on all its nodes would hold a rolling tip)."""
+            n_c[None] = 0
+            if ti.static(not serial and not gpu):
+                ti.loop_config(serialize=True)
+            for p in range(n_p):
+                nrm, fr, gap = touch(p)
+                p_gap[p] = BIG
+                if nrm.norm_sqr() > 0:
+                    base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                    p_gap[p], c_n[p], c_mu[p] = gap, nrm, fr
+                    ti.atomic_min(cell_gap[base], gap)
+            # one contact per grid cell, its particle nearest the box: a row of particles on a face (three
+            # to a cell) would over-determine the nodes, and the split of their impulses would drift
+            if ti.static(not serial and not gpu):
+                ti.loop_config(serialize=True)
+            for p in range(n_p):
+                base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                if p_gap[p] < BIG and p_gap[p] <= cell_gap[base] + 0.1 * r_c:
+                    ti.atomic_min(cell_p[base], p)  # the first in lattice order: a regular row on a face
+            if ti.static(not serial and not gpu):
+                ti.loop_config(serialize=True)  # the list in particle order: results do not depend on threads
+            for p in range(n_p):
+                base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                if p_gap[p] < BIG and cell_p[base] == p:
+                    k = ti.atomic_add(n_c[None], 1)
+                    c_p[k] = p
+                    gap = p_gap[p]
+                    # the least normal velocity: closing at most the gap to its surface in one step (a
+                    # speculative contact: no flicker at the threshold), none into an overlap
+                    c_vmin[k] = ti.min(0.0, (r_c - gap) / dt)
+                else:
+                    p_lam[p] = ti.Vector([0.0, 0.0])
+            for _ in range(1):  # one thread: Gauss-Seidel sweeps, the first re-applying last step's impulses
+                for sweep in range(SWEEPS + 1):
+                    for c in range(n_c[None]):
+                        p = c_p[c]
+                        n, mu_c = c_n[p], c_mu[p]
+                        t = ti.Vector([-n[1], n[0]])
+                        lam = p_lam[p]
+                        new = ti.Vector([lam[0], ti.min(ti.max(lam[1], -mu_c * lam[0]), mu_c * lam[0])])
+                        imp = new
+                        if sweep > 0:
+                            vp, kn, kt, _wf = probe(p, n, t)
+                            if kn > 0:  # (zero: every node of p held by the clamp)
+                                new[0] = ti.max(0.0, lam[0] + (c_vmin[c] - vp.dot(n)) / kn)
+                                new[1] = ti.min(ti.max(lam[1] - vp.dot(t) / kt, -mu_c * new[0]), mu_c * new[0])
+                            imp = new - lam
+                        push(p, imp[0] * n + imp[1] * t)
+                        p_lam[p] = new
+                for c in range(n_c[None]):  # the momentum the impulses gave the free nodes
+                    p = c_p[c]
+                    n = c_n[p]
+                    t = ti.Vector([-n[1], n[0]])
+                    _vp, _kn, _kt, wf = probe(p, n, t)
+                    box_impulse[None] -= wf * (p_lam[p][0] * n + p_lam[p][1] * t)
 
         @ti.func
         def clear_grid():
@@ -541,6 +748,7 @@ class TaichiMpm(Backend):
                     grid[I] = ti.Vector([0.0, 0.0, 0.0])
                     if ti.static(n_boxes > 0):
                         grid_n[I] = ti.Vector([0.0, 0.0])
+                        cell_gap[I], cell_p[I] = BIG, n_p
                     if ti.static(fluid):
                         grid_a[I] = ti.Vector([0.0, 0.0, 0.0])
 
@@ -711,6 +919,8 @@ class TaichiMpm(Backend):
             clear_grid()
             p2g()
             grid_update()
+            if ti.static(n_boxes > 0 and by_particle):
+                particle_contacts()
             g2p()
             if ti.static(lattice):
                 lattice_F()

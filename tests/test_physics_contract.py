@@ -215,12 +215,12 @@ TOLERANCES = {
                          scenario=dict(finger=dict(length=0.06, thickness=0.006), zeta=0.5, duration=0.25,
                                        interval=0.01, moment=(sink_moment(0.003), 0.05),
                                        box=(("20 mm", "40 mm", "20 mm"), ("65 mm", "0 mm", "-13 mm"))))],
-        # the 2 mm edge spans 1.2 cells of dx = h / 3: refused (measured: no force frictionless, 0.61 R with
-        # friction); a 4 mm one (2.4 cells) measured -0.2 % against its far end, |F_x| / |F_z| 0.28 (-60 %
-        # and |F_x| / |F_z| 22 when the nodes just inside its side face took that face's normal)
-        "propped_friction": [dict(settings={"cells_per_thickness": 3}, scenario=knife(), unsupported="under 2 grid cells"),
-                             dict(settings={"cells_per_thickness": 3}, force=0.03, contact=(0.0705, 0.0745),
-                                  scenario=knife(box=(("4 mm", "40 mm", "10 mm"), KNIFE_BOX[1])))],
+        # point contacts at the surface particles: the 2 mm edge (1.2 cells of dx = h / 3) measured -1.0 %
+        # against its far end, |F_x| / |F_z| 0.26. The grid boundary refuses it (measured there: no force
+        # frictionless, 0.61 R with friction)
+        "propped_friction": [dict(settings={"cells_per_thickness": 3}, force=0.03, scenario=knife()),
+                             dict(settings={"cells_per_thickness": 3, "contact": "grid"}, scenario=knife(),
+                                  unsupported="under 2 grid cells")],
         "unshipped": dict(settings={"cells_per_thickness": 3}, note="drag"),
     },
     "pymunk": {

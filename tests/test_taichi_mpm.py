@@ -2,8 +2,9 @@
 count and particle metric, the refusal of mass scaling in a fluid, a heavy strip's sag and a moment
 against gravity (a clamped heavy elastica solved here with solve_bvp), the CUDA path against the
 CPU (where a CUDA device is present), the serial step blocks against per-step launches, the grid band,
-the clear error after a re-initialisation and the Coulomb cone of an underwater contact. The arc, the propped
-cantilever and an unshipped spec are in test_physics_contract.py.
+the clear error after a re-initialisation, the Coulomb cone of an underwater contact and the tip pressed on
+a cube against the reference. The arc, the propped cantilever, the knife edge and an unshipped spec are in
+test_physics_contract.py.
 
 Cases share one ti.init where their precision agrees (the backend initialises Taichi once per
 process); the gravity cases run at the default resolution, the others on coarse grids.
@@ -251,3 +252,23 @@ def test_underwater_contact_stays_in_the_friction_cone():
     pressing = -forces[:, 2] > 0.01  # [N]
     assert pressing.sum() > 10
     assert (np.abs(forces[pressing, 0]) <= mu * np.abs(forces[pressing, 2]) * (1 + 1e-6)).all()
+
+
+def test_tip_presses_on_the_cube_as_the_reference():
+    """grasp_cube (rounded tip, frictionless) at 3 cells per thickness against the elastica with its tip
+    contact (trhbench.model, solve_bvp): the point contacts act where the finger's surface touches the
+    cube, so the tip angle is off by the section's own bending error (the arc's +0.68 % at 3 cells,
+    roughly doubled by the contact; measured +1.48 %) and the force within 3 % (measured -0.7 %). The
+    grid boundary engaged up to 1.5 dx above the face (measured -5.1 % in tip angle with the old
+    defaults at 3 cells)."""
+    from trhbench import model
+
+    sc = spec.load(spec.resolve("grasp_cube"))
+    ref = model.equilibrium(sc, sc.simulation.duration)
+    with Session(sc, "taichi_mpm", {"cells_per_thickness": 3}) as run:
+        for t in output_times(sc):
+            last = run.step_to(t, observe=t == output_times(sc)[-1])
+    tip, force = last["tip_angle_rad"], np.asarray(last["contact_force_n"])
+    assert abs(tip / ref.tip_angle - 1) < 0.02
+    assert abs(np.linalg.norm(force) / np.linalg.norm(ref.contact_force) - 1) < 0.03
+    assert abs(force[0]) < 1e-3 * abs(force[2])  # frictionless on a horizontal face
