@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/taichi_mpm_bench.py --quick    # smaller, for a smoke check
     .venv/bin/python benchmarks/taichi_mpm_bench.py --compare  # old vs new defaults, shipped scenarios
     .venv/bin/python benchmarks/taichi_mpm_bench.py --gravity  # heavy strip and moment against gravity
+    .venv/bin/python benchmarks/taichi_mpm_bench.py --contact  # grasp and edge contact under refinement
 
 Each measurement runs in its own process (Taichi is initialised once per process). Speed is the
 adapter's `advance()` (the actuator moment evaluated in Python every step included) against the plain
@@ -329,7 +330,7 @@ def study(quick: bool) -> dict:
 
 OLD_DEFAULTS = {"cells_per_thickness": 4, "particles_per_cell": 3, "cfl": 0.5, "gradient": "mls",
                 "precision": "f64", "deformation": "integrated", "clamp": "nodes",
-                "schedule": "parallel"}  # the defaults when the runtime issue was filed
+                "schedule": "parallel", "contact": "grid"}  # the defaults when the runtime issue was filed
 COMPARED = ("fold_inflation", "grasp_cube", "grasp_cube_friction", "grasp_cube_underwater", "wrap_edge",
             "underwater_drag", "underwater_release")
 
@@ -348,6 +349,38 @@ def compare(scenarios=COMPARED, candidate: dict | None = None) -> list[dict]:
                        {k: v for k, v in new.items() if k not in ("cells_per_thickness", "precision")})
         rows.append({"kind": kind, "old": old_r, "new": new_r})
     return rows
+
+
+CONTACT_CASES = ("grasp_cube", "wrap_edge")
+CONTACT_VARIANTS = {"old defaults": {k: v for k, v in OLD_DEFAULTS.items() if k != "cells_per_thickness"},
+                    "contact = grid": {"contact": "grid"}, "defaults (contact = particles)": {}}
+
+
+def contact_study(cells=(3, 4, 6)) -> list[dict]:
+    """Contact scenarios under refinement: the old defaults, the grid boundary and the point contacts."""
+    rows = []
+    for kind in CONTACT_CASES:
+        for name, extra in CONTACT_VARIANTS.items():
+            for c in cells:
+                prec = extra.get("precision", "auto")
+                r = _spawn("accuracy", kind, c, prec, {k: v for k, v in extra.items() if k != "precision"})
+                rows.append(r | {"variant": name})
+    return rows
+
+
+def contact_section(rows: list[dict], command: str) -> list[str]:
+    out = ["<!-- contact -->", "", "### Contact under refinement", "",
+           f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, command `{command}`: final tip angle "
+           "and contact force against the reference (`trhbench.model.equilibrium`), at 3, 4 and 6 cells per "
+           "thickness (4 is the default). Settings not named are the new defaults.", "",
+           "| scenario | variant | tip error [%] at 3 / 4 / 6 cells | force error [%] at 3 / 4 / 6 cells |",
+           "|---|---|---|---|"]
+    for kind in CONTACT_CASES:
+        for name in CONTACT_VARIANTS:
+            rs = sorted((r for r in rows if r["kind"] == kind and r["variant"] == name), key=lambda r: r["cells"])
+            out.append(f"| {kind} | {name} | {' / '.join(f'{_err(r):+.2f}' for r in rs)} | "
+                       f"{' / '.join(_force_err(r) for r in rs)} |")
+    return out + ["", "<!-- /contact -->"]
 
 
 def _rtf(r: dict) -> float:
@@ -431,6 +464,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--compare", action="store_true", help="old vs new defaults on shipped scenarios only")
     ap.add_argument("--gravity", action="store_true", help="the gravity cases only")
+    ap.add_argument("--contact", action="store_true", help="the contact scenarios under refinement only")
     ap.add_argument("--candidate", help="with --compare: JSON settings replacing new defaults (printed only)")
     ap.add_argument("--job")
     ap.add_argument("args", nargs="?")
@@ -444,6 +478,9 @@ def main() -> int:
             print("\n".join(compare_section(compare(candidate=json.loads(a.candidate)), "--candidate")))
             return 0
         write_section("compare", compare_section(compare(), "benchmarks/taichi_mpm_bench.py --compare"))
+        return 0
+    if a.contact:
+        write_section("contact", contact_section(contact_study(), "benchmarks/taichi_mpm_bench.py --contact"))
         return 0
     if a.gravity:
         command = "benchmarks/taichi_mpm_bench.py --gravity" + (" --quick" if a.quick else "")
