@@ -55,7 +55,7 @@ def segmentwise_bvp(scenario, corner):
 
 
 def test_the_tip_on_face_cases_give_the_same_answer():
-    sc = spec.load("scenarios/grasp_cube.toml")
+    sc = spec.load("grasp_cube")
     exact = model.equilibrium(sc, sc.simulation.duration)  # the solve_bvp tip-on-face reference
     general = contact.equilibrium(sc, sc.simulation.duration)
     assert exact.contact.startswith("tip on top face")
@@ -96,7 +96,7 @@ def test_body_contact_converges_at_second_order():
 
 
 def test_grasp_cube_converges_at_second_order_to_the_exact_tip_contact():
-    sc = spec.load("scenarios/grasp_cube.toml")
+    sc = spec.load("grasp_cube")
     exact = model.equilibrium(sc, sc.simulation.duration).tip_angle
     err = [contact.equilibrium(sc, 1.0, n).tip_angle - exact for n in (50, 100)]
     assert math.log2(err[0] / err[1]) == pytest.approx(2.0, abs=0.1)
@@ -138,7 +138,7 @@ def contact_gaps(sc, shape):
 
 @pytest.mark.parametrize("name", ["grasp_cube", "wrap_edge", "grasp_cube_friction", "grasp_cube_underwater"])
 def test_shipped_contact_scenarios_in_under_ten_seconds(name):
-    sc = spec.load(f"scenarios/{name}.toml")
+    sc = spec.load(name)
     start = time.perf_counter()
     shape = model.equilibrium(sc, sc.simulation.duration)
     assert time.perf_counter() - start < 10
@@ -146,7 +146,7 @@ def test_shipped_contact_scenarios_in_under_ten_seconds(name):
 
 
 def test_wrap_edge_is_a_body_contact():
-    sc = spec.load("scenarios/wrap_edge.toml")
+    sc = spec.load("wrap_edge")
     shape = model.equilibrium(sc, sc.simulation.duration)
     assert shape.contact.count("obstacle") == 1 and "edge" in shape.contact and "(tip)" not in shape.contact
 
@@ -233,9 +233,9 @@ def path_contacts(scenario, n_steps=40):
 
 
 def test_vanishing_friction_gives_the_frictionless_result():
-    text = open("scenarios/grasp_cube.toml").read().replace("friction = 0.0", "friction = 1e-9")
+    text = spec.resolve("grasp_cube").read_text(encoding="utf-8").replace("friction = 0.0", "friction = 1e-9")
     sc = spec.from_dict(tomllib.loads(text))
-    frictionless = spec.load("scenarios/grasp_cube.toml")
+    frictionless = spec.load("grasp_cube")
     exact = model.equilibrium(frictionless, 1.0)  # solve_bvp, frictionless tip on face
     discrete = contact.equilibrium(frictionless, 1.0)
     rough = model.equilibrium(sc, 1.0)  # QuasiStatic takes the Coulomb path
