@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from conftest import started_with_a_record
-from trhbench import cli
+from trhbench import cli, runner
 from trhbench.backends import registry
 from trhbench.metrics.registry import METRICS, TIMING as TIMING_KIND
 from trhbench.runner import Case, run_cases
@@ -72,6 +72,33 @@ def test_a_timeout_in_the_pool_is_a_row_and_the_rest_run(short):
     first, second = run_cases(cases, workers=2)
     assert first["status"] == "timeout" and "0.01 s" in first["message"]
     assert second["status"] == "ok" and second["settings"] == {"points": 7}
+
+
+def test_a_worker_whose_exit_the_fork_server_lost_is_run_again(short, monkeypatch):
+    """A forked worker that ends with multiprocessing's 255 and no output (the fork server sent no exit
+    status) is rerun once in a fresh interpreter: the record is the case's own, with a note."""
+    real = runner._Worker
+
+    class Lost(real):
+        def __init__(self, paths, live, fork):
+            if fork:  # nothing runs: the 255 that popen_forkserver reports when the status never came
+                self.proc, self.live, self.pid = None, live, None
+            else:
+                super().__init__(paths, live, fork)
+
+        def wait(self, timeout_s):
+            return runner.LOST if self.proc is None else super().wait(timeout_s)
+
+        def end(self):
+            if self.proc is not None:
+                super().end()
+
+    monkeypatch.setattr(runner, "_Worker", Lost)
+    monkeypatch.setattr(runner, "_can_fork", lambda: True)
+    record = runner.run_cases([Case(short, "analytic", {"points": 7})])[0]
+    assert record["status"] == "ok" and record["settings"] == {"points": 7}
+    assert any("fork server did not report" in n for n in record["notes"])
+    assert "exit_code" not in record
 
 
 def bench(*args, env=None, **kw):

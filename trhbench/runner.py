@@ -393,13 +393,30 @@ def _job(case: Case) -> dict:
             "quick": case.quick}
 
 
+LOST = 255  # multiprocessing's exit code for a forked child whose status the fork server never sent
+
+
 def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None) -> dict:
-    """Run one worker job (a case, or a reference part) in its own process with a timeout."""
+    """Run one worker job (a case, or a reference part) in its own process with a timeout. A forked
+    worker whose exit the fork server did not report (status 255, no output: measured once in CI on an
+    analytic case) is run again once in a fresh interpreter, and its notes say so."""
+    fork = _can_fork() if fork is None else fork
+    raw = _attempt(job, timeout_s, live, fork)
+    if fork and raw.get("exit_code") == LOST and not live.stopped:
+        raw = _attempt(job, timeout_s, live, False)
+        raw.setdefault("notes", []).append("rerun in a fresh interpreter: the fork server did not report the "
+                                           "first attempt's exit (status 255, no output)")
+    raw.pop("exit_code", None)
+    return raw
+
+
+def _attempt(job: dict, timeout_s: float, live: Live, fork: bool) -> dict:
+    """One run of a worker job; a died worker's record carries its exit_code."""
     with tempfile.TemporaryDirectory(prefix="trhbench-") as tmp:
         inp, out, err = Path(tmp, "case.json"), Path(tmp, "out.json"), Path(tmp, "stderr.txt")
         inp.write_text(json.dumps(job))
         started = time.perf_counter()
-        proc = _Worker((str(inp), str(out), str(err)), live, _can_fork() if fork is None else fork)
+        proc = _Worker((str(inp), str(out), str(err)), live, fork)
         try:
             code = proc.wait(timeout_s)
         finally:
@@ -410,7 +427,8 @@ def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None
         tail = err.read_text(errors="replace")[-2000:] if err.exists() else ""
         if code != 0 or not out.exists():
             why = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
-            return {"status": "failed", "message": f"worker process died ({why})", "stderr_tail": tail}
+            return {"status": "failed", "message": f"worker process died ({why})", "stderr_tail": tail,
+                    "exit_code": code}
         raw = json.loads(out.read_text())
         raw["process_s"] = elapsed
         if raw["status"] == "failed":
