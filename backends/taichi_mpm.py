@@ -422,14 +422,14 @@ class TaichiMpm(Backend):
 
         @ti.func
         def touch(p):
-            """Whether particle p touches a box: the outward normal [-] of the contact and that box's
-            friction coefficient (the box with the smallest gap; zero normal: none). On a face the
-            particle is a disc of radius r_c. A box corner (a sharp edge in 3-D) meets the finger's
+            """The box nearest particle p within a gap of 2 r_c: the contact's outward normal [-] (zero:
+            none), the box's friction coefficient and the gap [m] of the particle's centre (its surface
+            touches at r_c). On a face the particle is a disc of radius r_c. A box corner (a sharp edge in 3-D) meets the finger's
             surface: a surface particle stands for a flat piece of it, r_c outside the particle and
             half_w to each side, and the contact pushes along the finger's inward normal there where that
             lies in the corner's quadrant (between discs a corner would slip r_c into the finger)."""
             xp = x[p]
-            best, nrm, fr = r_c + r_c, ti.Vector([0.0, 0.0]), 0.0
+            best, nrm, fr = 2 * r_c, ti.Vector([0.0, 0.0]), 0.0
             for q in range(n_boxes):
                 bx = boxes[q]
                 d = xp - ti.Vector([ti.min(ti.max(xp[0], bx[0]), bx[1]), ti.min(ti.max(xp[1], bx[2]), bx[3])])
