@@ -392,8 +392,13 @@ class TaichiMpm(Backend):
         chunk = 128 if gpu else chunk  # a CUDA block holds at most 1024 threads
 
         @ti.func
+        def cell(p):
+            """Lower-left node of particle p's 3 x 3 stencil."""
+            return ti.cast(x[p] * inv_dx + origin - 0.5, int)
+
+        @ti.func
         def stencil(p):
-            base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+            base = cell(p)
             fx = x[p] * inv_dx + origin - ti.cast(base, float)
             w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
             return base, fx, w
@@ -439,17 +444,8 @@ class TaichiMpm(Backend):
                     if gap > 0:
                         n = d / gap
                     else:  # the centre is inside: the nearest face, at a negative gap
-                        gaps = ti.Vector([xp[0] - bx[0], bx[1] - xp[0], xp[1] - bx[2], bx[3] - xp[1]])
-                        gap = gaps.min()
-                        if gap == gaps[0]:
-                            n = ti.Vector([-1.0, 0.0])
-                        elif gap == gaps[1]:
-                            n = ti.Vector([1.0, 0.0])
-                        elif gap == gaps[2]:
-                            n = ti.Vector([0.0, -1.0])
-                        else:
-                            n = ti.Vector([0.0, 1.0])
-                        gap = -gap
+                        depth, n = nearest_face(face_gaps(bx, xp))
+                        gap = -depth
                     Np = p_nrm[p]
                     if Np.norm_sqr() > 0:
                         Fp = F[p]  # the finger's inward normal -F^-T N (up to det F > 0)
@@ -524,19 +520,31 @@ class TaichiMpm(Backend):
                             scatter(p, shared)
 
         @ti.func
+        def face_gaps(bx, pt):
+            """Distances [m] of a point inside box bx to its faces x_lo, x_hi, z_lo, z_hi."""
+            return ti.Vector([pt[0] - bx[0], bx[1] - pt[0], pt[1] - bx[2], bx[3] - pt[1]])
+
+        @ti.func
+        def nearest_face(gaps):
+            """The smallest of the four face gaps and that face's outward normal (the first of equals)."""
+            nearest = 0
+            for f in ti.static(range(1, 4)):
+                if gaps[f] < gaps[nearest]:
+                    nearest = f
+            nrm = ti.Vector([ti.select(nearest == 0, -1.0, ti.select(nearest == 1, 1.0, 0.0)),
+                             ti.select(nearest == 2, -1.0, ti.select(nearest == 3, 1.0, 0.0))])
+            return gaps[nearest], nrm
+
+        @ti.func
         def contact_normal(bx, node, toward):
             """Outward normal [-] of box bx that the node's contact pushes along. Among the faces within
             the B-spline reach (1.5 dx) of the node, the one most aligned with `toward` (unit, from the
             node into the finger); at a corner of two such faces, `toward` itself where it lies in their
             normal quadrant (a convex edge pushes along the finger's normal). Without a direction or a
             face in reach: the nearest face."""
-            gaps = ti.Vector([node[0] - bx[0], bx[1] - node[0], node[1] - bx[2], bx[3] - node[1]])
+            gaps = face_gaps(bx, node)
             normals = ti.Matrix([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
-            nearest = 0
-            for f in ti.static(range(1, 4)):
-                if gaps[f] < gaps[nearest]:
-                    nearest = f
-            nrm = ti.Vector([normals[nearest, 0], normals[nearest, 1]])
+            _gap, nrm = nearest_face(gaps)
             if toward.norm_sqr() > 0:
                 best = -2.0
                 for f in ti.static(range(4)):
@@ -591,29 +599,24 @@ class TaichiMpm(Backend):
                     if m > 0:
                         mom = ti.Vector([grid[I][0], grid[I][1]])
                         vel = mom / m
+                        Mg = m * ti.Matrix.identity(float, 2)
                         if ti.static(fluid):
                             a = grid_a[I]
                             Mg = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
                             vel = Mg.inverse() @ mom
                         node = (I - origin) * dx
-                        if I[0] <= clamp_i and ti.abs(node[1]) <= half_h + dx:
-                            vel = ti.Vector([0.0, 0.0])  # clamp
-                        if ti.static(n_boxes > 0):
-                            Mn = m * ti.Matrix.identity(float, 2)
-                            if ti.static(fluid):
-                                a = grid_a[I]
-                                Mn = ti.Matrix([[m + a[0], a[1]], [a[1], m + a[2]]])
-                            new = vel
-                            if ti.static(not by_particle):
-                                g = grid_n[I]
-                                toward = ti.Vector([0.0, 0.0])
-                                if g.norm() > 1e-6 * m * inv_dx:
-                                    toward = -g.normalized()
-                                new = box_project(node, vel, Mn, toward)
-                            if (new - vel).norm_sqr() > 0:
-                                box_impulse[None] += Mn @ (vel - new)
-                            vel = new
                         held = I[0] <= clamp_i and ti.abs(node[1]) <= half_h + dx
+                        if held:
+                            vel = ti.Vector([0.0, 0.0])  # clamp
+                        if ti.static(n_boxes > 0 and not by_particle):
+                            g = grid_n[I]
+                            toward = ti.Vector([0.0, 0.0])
+                            if g.norm() > 1e-6 * m * inv_dx:
+                                toward = -g.normalized()
+                            new = box_project(node, vel, Mg, toward)
+                            if (new - vel).norm_sqr() > 0:
+                                box_impulse[None] += Mg @ (vel - new)
+                            vel = new
                         if I[0] < 2 or I[0] > n_grid - 3 or I[1] < 2 or I[1] > n_grid - 3:
                             vel = ti.Vector([0.0, 0.0])  # domain wall, never reached by the finger
                             held = True
@@ -621,10 +624,8 @@ class TaichiMpm(Backend):
                         if ti.static(n_boxes > 0 and by_particle):  # for the particle contacts
                             inv = ti.Vector([1.0 / m, 0.0, 1.0 / m])
                             if ti.static(fluid):
-                                a = grid_a[I]
-                                s_ = m + a[0]  # scaled: det = m^2 underflows f32 at small m
-                                d = ((m + a[2]) / s_) - (a[1] / s_) ** 2
-                                inv = ti.Vector([(m + a[2]) / s_, -a[1] / s_, 1.0]) / (d * s_)
+                                Minv = (Mg / Mg[0, 0]).inverse() / Mg[0, 0]  # det = m^2 underflows f32 at small m
+                                inv = ti.Vector([Minv[0, 0], Minv[0, 1], Minv[1, 1]])
                             if held:
                                 inv = ti.Vector([0.0, 0.0, 0.0])
                             grid_inv[I] = inv
@@ -691,7 +692,7 @@ class TaichiMpm(Backend):
                 nrm, fr, gap = touch(p)
                 p_gap[p] = BIG
                 if nrm.norm_sqr() > 0:
-                    base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                    base = cell(p)
                     p_gap[p], c_n[p], c_mu[p] = gap, nrm, fr
                     ti.atomic_min(cell_gap[base], gap)
             # one contact per grid cell, its particle nearest the box: a row of particles on a face (three
@@ -699,13 +700,13 @@ class TaichiMpm(Backend):
             if ti.static(not serial and not gpu):
                 ti.loop_config(serialize=True)
             for p in range(n_p):
-                base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                base = cell(p)
                 if p_gap[p] < BIG and p_gap[p] <= cell_gap[base] + 0.1 * r_c:
                     ti.atomic_min(cell_p[base], p)  # the first in lattice order: a regular row on a face
             if ti.static(not serial and not gpu):
                 ti.loop_config(serialize=True)  # the list in particle order: results do not depend on threads
             for p in range(n_p):
-                base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                base = cell(p)
                 if p_gap[p] < BIG and cell_p[base] == p:
                     k = ti.atomic_add(n_c[None], 1)
                     c_p[k] = p
@@ -814,12 +815,12 @@ class TaichiMpm(Backend):
                 for q in range(per_bin_i):
                     p = k * per_bin_i + q
                     acc += ti.Vector([x[p][0], x[p][1], v[p][0], v[p][1]])
-                    base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                    base = cell(p)
                     lo = ti.min(lo, base)
                     hi = ti.max(hi, base + 2)
                 if k == n_b - 1:  # the cap's nodes belong to the last bin's band
                     for p in range(n_lat, n_p):
-                        base = ti.cast(x[p] * inv_dx + origin - 0.5, int)
+                        base = cell(p)
                         lo = ti.min(lo, base)
                         hi = ti.max(hi, base + 2)
                 bin_sum[k] = acc
