@@ -83,6 +83,7 @@ NEAR_ZERO_DEG = 1.0  # a largest reference angle below this has no meaningful pe
 SETTLE_WINDOW = 0.1  # the final window: this fraction of the run, after the load's last change
 SETTLE_TIP = 0.25  # [% of the largest reference angle] half-range of the tip angle a settled window may have
 SETTLE_FORCE = 1.0  # [% of the reference (or the engine's own) force] half-range of the force it may have
+SETTLE_CREEP = 1.0  # [% of the force per second] drift a held frictional contact may have (5 % over a 5 s hold)
 
 
 def angle_scale_deg(ref) -> float | None:
@@ -117,3 +118,24 @@ def tip_angle_series(frames: list[dict]) -> list[float]:
     """Tip angle [deg] of each recorded observation."""
     return [math.degrees(f["tip_angle_rad"] if f.get("tip_angle_rad") is not None
                          else tip_angle_from_centreline(f["x_m"], f["z_m"])) for f in frames]
+
+
+def hold_window(frames: list[dict], last_change_s: float) -> list[dict]:
+    """The frames of the hold's second half: after the load's last change [s], once the first half
+    has let the loading transient pass; empty where the load changes until the end."""
+    t_end = frames[-1]["t_s"]
+    if t_end - last_change_s <= 1e-9:
+        return []
+    start = last_change_s + 0.5 * (t_end - last_change_s)
+    return [f for f in frames if f["t_s"] >= start - 1e-12]
+
+
+def force_creep_pct_per_s(window: list[dict], scale_n: float) -> float | None:
+    """Least-squares slope of the contact force's magnitude over `window`, in % of scale_n [N] per
+    second; None with fewer than 3 frames, a frame without a force, or no force scale."""
+    forces = [f.get("contact_force_n") for f in window]
+    if len(window) < 3 or any(f is None for f in forces) or not scale_n > 0:
+        return None
+    t = np.array([f["t_s"] for f in window])
+    slope = np.polyfit(t - t.mean(), [np.linalg.norm(f) for f in forces], 1)[0]
+    return float(100.0 * slope / scale_n)

@@ -77,6 +77,16 @@ class Context:
         return self.memo("unsettled", lambda: _unsettled(self))
 
     @property
+    def creep(self) -> float | None:
+        """Drift of the contact force over the hold's second half [% of the force per second]."""
+        def rate():
+            if not self.scenario.obstacles:
+                return None
+            scale = max(abs(_force_ref(self) or 0.0), self.force_n or 0.0)
+            return core.force_creep_pct_per_s(core.hold_window(self.frames, _last_change(self.scenario)), scale)
+        return self.memo("creep", rate)
+
+    @property
     def force_n(self) -> float | None:
         f = self.final.get("contact_force_n")
         return None if f is None else float(np.linalg.norm(f))
@@ -103,6 +113,9 @@ def _unsettled(ctx) -> str | None:
         level = max(abs(f_ref), ctx.force_n or 0.0)
         if force_amp > max(core.SETTLE_FORCE / 100 * level, 1e-6):
             why.append(f"force ±{force_amp:.2g} N")
+        creep = ctx.creep
+        if creep is not None and abs(creep) > core.SETTLE_CREEP and any(o.friction > 0 for o in ctx.scenario.obstacles):
+            why.append(f"friction creeps {creep:+.2g} %/s")
     return ", ".join(why) or None
 
 
@@ -217,6 +230,11 @@ _ALL = [
            "half-range of the contact force's magnitude over the final window; above 1 % of the larger of "
            "the reference's and the engine's force the engine is not at rest (chatter, creep)",
            lambda ctx: ctx.window[1] if ctx.scenario.obstacles else None),
+    Metric("contact_force_creep_pct_per_s", "%/s", FINAL, "zero", "{:+.2f}", 0.1,
+           "least-squares slope of |F| over the second half of the hold (after the load's last change), in % "
+           "of the larger of the reference's and the engine's force per second; a held Coulomb contact does "
+           "not drift, a regularised friction law creeps toward the frictionless state; beyond 1 %/s on a "
+           "frictional obstacle the engine is not at rest", lambda ctx: ctx.creep, label="creep [%/s]"),
     Metric("not_settled", "text", FINAL, None, "{}", 0.0,
            "why the final window is not at rest (the amplitudes over their bounds), else None; the "
            "final-state readings of such a row are None, shown as 'not settled'", lambda ctx: ctx.unsettled),

@@ -126,3 +126,35 @@ def test_a_chattering_contact_force_is_not_settled():
     assert m["contact_force_error_pct"] is None and m["final_force_amplitude_n"] == pytest.approx(0.105)
     steady = _metrics(_frames(t, np.full_like(t, 110.0), np.full_like(t, 0.19)), {"tip_angle_deg": 110.0, "contact_force_n": 0.2}, True)
     assert steady["contact_force_error_pct"] == pytest.approx(-5.0)
+
+
+# ----------------------------------------------------------------------------- friction creep (issue 29)
+
+def _held(force, friction):
+    """grasp_cube (load constant after 0.6 s) with the cube's friction set, and frames of `force`."""
+    import dataclasses
+
+    from trhbench import spec
+    from trhbench.reference import Reference
+
+    sc = spec.load("grasp_cube")
+    sc = dataclasses.replace(sc, obstacles=[dataclasses.replace(o, friction=friction) for o in sc.obstacles])
+    t = np.linspace(0, 1, 101)
+    timing = {"wall_s": 1.0, "setup_s": 0.0, "sim_time_s": 1.0, "steps": 1, "engine_s": 1.0}
+    return registry.compute(sc, _frames(t, np.full_like(t, 110.0), force(t)), timing,
+                            Reference({"tip_angle_deg": 110.0, "contact_force_n": 0.1}))
+
+
+def test_creep_is_the_force_slope_over_the_holds_second_half():
+    # 0.1 N, then +2 mN/s after the load's last change (0.6 s): 2 %/s of 0.1 N; the drift over the
+    # final window (0.9-1 s) is 0.1 mN, inside the 1 % settle band, so only the creep bound sees it
+    m = _held(lambda t: 0.1 + 0.002 * np.clip(t - 0.6, 0, None), 0.5)
+    assert m["contact_force_creep_pct_per_s"] == pytest.approx(100 * 0.002 / 0.1008, rel=1e-6)  # of the larger force, the final 0.1008 N
+    assert "friction creeps +2" in m["not_settled"] and m["contact_force_error_pct"] is None
+    assert registry.cell({"metrics": m}, "contact_force_n").startswith("not settled (friction creeps")
+
+
+def test_a_held_force_does_not_creep_and_frictionless_drift_is_left_to_the_settle_band():
+    assert _held(lambda t: np.full_like(t, 0.1), 0.5)["contact_force_creep_pct_per_s"] == pytest.approx(0.0, abs=1e-9)
+    frictionless = _held(lambda t: 0.1 + 0.002 * np.clip(t - 0.6, 0, None), 0.0)
+    assert frictionless["contact_force_creep_pct_per_s"] > 1 and frictionless["not_settled"] is None
