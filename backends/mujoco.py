@@ -169,6 +169,8 @@ class MujocoRod(_Mujoco):
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "damping_gain": Quantity(ROD_DAMPING_GAIN, "flex damping = c/EI / gain; the measured gain makes the "
                                  "first mode's damping ratio the spec's (1: MuJoCo's raw mapping)", units.NONE, gt=0),
+        "impratio": Quantity(1.0, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
+                             "harder friction, less slip of a held contact)", units.NONE, ge=1, le=1e4),
     }
     quick_settings = {"n_elements": 8, "dt": 4e-3}
     models_out_of_plane_gravity = True
@@ -197,7 +199,7 @@ class MujocoRod(_Mujoco):
         # elliptic cone: with the pyramidal one a frictional contact across the strip's width locks the
         # edge twist into a period-2 step chatter at dt 2 ms (+29 % force every other step, measured)
         return f"""<mujoco><option timestep="{s['dt']:.9g}" integrator="discrete" solver="{s['solver']}"
-  gravity="{g}" cone="elliptic"/>
+  gravity="{g}" cone="elliptic" impratio="{s['impratio']:.9g}"/>
 <worldbody>{_obstacles_xml(sc, s["dt"])}
 <flexcomp name="rod" type="grid" dim="1" count="{n + 2} 1 1" spacing="{self.l:.9g} {self.l:.9g} {self.l:.9g}"
   pos="{(n - 1) * self.l / 2:.9g} 0 0" radius="{f.collision_radius:.9g}" mass="{f.mass_per_length * self.l * (n + 2):.9g}">
@@ -364,6 +366,8 @@ class MujocoChain(_Mujoco):
         "cone": Choice("pyramidal", "friction cone (MuJoCo's opt.cone)", ("pyramidal", "elliptic")),
         "noslip_iterations": Integer(0, "MuJoCo's no-slip post-solve iterations (removes the soft "
                                      "contacts' slip: held friction creeps without it)", ge=0, le=10000),
+        "impratio": Quantity(1.0, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
+                             "harder friction, less slip of a held contact; elliptic cone only)", units.NONE, ge=1, le=1e4),
     }
     quick_settings = {"n_links": 6}
     models_out_of_plane_gravity = False
@@ -394,7 +398,7 @@ class MujocoChain(_Mujoco):
             close += "</body>"
         sensors = "".join(f'<accelerometer site="c{i}"/>' for i in range(n)) if self.fluid else ""
         return f"""<mujoco><option timestep="{s['dt']:.9g}" integrator="{s['integrator']}" solver="{s['solver']}"
-  gravity="{g}" cone="{s['cone']}" noslip_iterations="{s['noslip_iterations']}"/>
+  gravity="{g}" cone="{s['cone']}" noslip_iterations="{s['noslip_iterations']}" impratio="{s['impratio']:.9g}"/>
 <worldbody>{_obstacles_xml(sc, s["dt"])}
 {body}{close}</worldbody><sensor>{sensors}</sensor></mujoco>"""
 
