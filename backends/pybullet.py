@@ -227,9 +227,10 @@ class PybulletChain(Backend):
     models_contact_thickness = True  # the link capsules take finger.collision_radius
     models_point_loads = True  # J^T F in the implicit step's joint load, every step
     why_not = {"models_out_of_plane_gravity": "the chain is planar (x–z): it would need out-of-plane joints"}
-    # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
+    # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
+    # free_bending on n = 100 (p90 0.041 %: 20 cases had put it at 0.016 %, and seed 2 read 0.023 %)
     validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.02},
+        "free_bending": {"tip_angle_error_pct": 0.05},
         "hydrostatics": {"tip_angle_error_pct": 0.1},
         "motion_in_fluid": {"traj_rms_error_pct": 1, "traj_max_dev_deg": 1},
         "narrow_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 3},
