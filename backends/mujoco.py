@@ -158,10 +158,9 @@ class MujocoRod(_Mujoco):
         "motion_in_fluid": {"traj_rms_error_pct": 7, "traj_max_dev_deg": 7},
         "narrow_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 5},
         "tip_on_face": {"tip_angle_error_pct": 7, "contact_force_error_pct": 15},
-    }
-    validation_unsupported = {
-        "frictional_tip": "held Coulomb friction creeps toward the frictionless state (soft contacts): force p90 50 % on seed 1 (issue 29)",
-        "frictional_support": "held Coulomb friction creeps toward the frictionless state (soft contacts): force p90 29 % on seed 1 (issue 29)",
+        # with impratio 1e4 (issue 29; at 1 the held friction crept: force p90 50 % and 29 %)
+        "frictional_tip": {"tip_angle_error_pct": 4, "contact_force_error_pct": 11},
+        "frictional_support": {"tip_angle_error_pct": 5, "contact_force_error_pct": 20},
     }
     settings_schema = {
         "n_elements": Integer(16, "free edges along the finger (capped where spacing <= thickness)", ge=2),
@@ -169,8 +168,10 @@ class MujocoRod(_Mujoco):
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "damping_gain": Quantity(ROD_DAMPING_GAIN, "flex damping = c/EI / gain; the measured gain makes the "
                                  "first mode's damping ratio the spec's (1: MuJoCo's raw mapping)", units.NONE, gt=0),
-        "impratio": Quantity(1.0, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
-                             "harder friction, less slip of a held contact)", units.NONE, ge=1, le=1e4),
+        # 1e4: a held grasp keeps |T/N| = mu and drifts 0.03 %/s (1: it creeps to the frictionless
+        # state, +75 % force after 5 s; 1e3: 0.3 %/s), at no cost in wall time (benchmarks/friction_creep.py)
+        "impratio": Quantity(1e4, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
+                             "harder friction, less slip of a held contact)", units.NONE, ge=1, le=1e6),
     }
     quick_settings = {"n_elements": 8, "dt": 4e-3}
     models_out_of_plane_gravity = True
