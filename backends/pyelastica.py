@@ -26,11 +26,13 @@ docs/backends/pyelastica.md.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from trhbench import model, physics, units
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Integer, Quantity
+from trhbench.fields import Choice, Integer, Quantity
 
 
 
@@ -50,6 +52,7 @@ class PyElasticaRod(Backend):
     models_drag = models_added_mass = models_buoyancy = models_out_of_plane_gravity = True
     models_obstacles = models_friction = reports_contact_force = True
     models_contact_thickness = True  # the contact capsule takes finger.collision_radius
+    models_point_loads = True  # [[loads]] shared linearly by the two nodes around the load's arclength
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
     validation_claims = {
         "free_bending": {"tip_angle_error_pct": 0.05},
@@ -70,7 +73,11 @@ class PyElasticaRod(Backend):
         "contact_stiffness": Quantity(1e5, "penalty stiffness of the capsule against a box", units.STIFFNESS, gt=0),
         "contact_damping_ratio": Quantity(0.5, "normal contact damping, fraction of a node's critical damping",
                                           units.NONE, ge=0),
-        "slip_velocity": Quantity(1e-3, "regularisation velocity of Coulomb friction", units.VELOCITY, gt=0),
+        "friction_law": Choice("anchored", "Coulomb friction: 'anchored' (a stick spring of the contact stiffness "
+                               "from where the contact stuck, capped at mu N: a held load does not drift) or "
+                               "'tanh' (mu N tanh(v / slip_velocity): a held load creeps at about slip_velocity)",
+                               ("anchored", "tanh")),
+        "slip_velocity": Quantity(1e-3, "regularisation velocity of the tanh friction law", units.VELOCITY, gt=0),
     }
     quick_settings = {"n_elements": 10}
 
@@ -202,7 +209,15 @@ class FingerLoads:
             self.notes.append("obstacles outside the finger's width ignored (never touched in plane)")
         if self.boxes:
             self.notes.append("box contact: penalty on the rod's nodes as spheres of radius h/2 "
-                              f"(k = {st['contact_stiffness']:g} N/m), Coulomb friction regularised by tanh")
+                              f"(k = {st['contact_stiffness']:g} N/m), " + (
+                                  "Coulomb friction as a stick spring of the same k anchored where the contact "
+                                  "stuck, capped at mu N (the anchor slides with the contact beyond it)"
+                                  if st["friction_law"] == "anchored" else "Coulomb friction regularised by tanh"))
+        self.point_loads = self._point_loads(sc)
+        # anchors of stuck contacts: a node's (x, z) per box, NaN where it does not touch; a corner's
+        # material arclength [m] on the rod per box corner (it slides past elements)
+        self.node_anchor = None  # (boxes, 2, nodes), allocated at the first contact call
+        self.corner_anchor = np.full((len(self.boxes), 4), np.nan)
         if self.fluid:
             self.notes.append("drag from the nodes' velocity normal to the strip; added mass as the fluid's share "
                               "of each normal velocity change (implicit, exact per node)")
@@ -268,6 +283,33 @@ class FingerLoads:
         kappa = rod.kappa[1]
         return float(-(kappa @ self.voronoi) - kappa[-1] * self.dl / 2)
 
+    def _point_loads(self, sc) -> list:
+        """[[loads]] as (node k, share of node k + 1, magnitude Ramp, direction (x, z), follower): node
+        k >= 1 sits at s = (k - 1/2) dl, node 0 half an element behind the clamp."""
+        from trhbench.actuation import Ramp
+
+        out = []
+        for ld in sc.loads:
+            u = ld.arclength / self.dl + 0.5
+            k = min(int(u), self.n - 1)
+            out.append((k, u - k, Ramp(ld.force), (ld.direction[0], ld.direction[2]), ld.kind == "follower"))
+        return out
+
+    def _add_point_loads(self, pos, force, time: float) -> None:
+        """The point loads of `time` [s] into `force` (3, n + 1); a follower's direction turns with its
+        element's tangent (from +x on the straight finger)."""
+        for k, w, ramp, (dx, dz), follower in self.point_loads:
+            f = ramp(time)
+            if follower:
+                tx, tz = pos[0, k + 1] - pos[0, k], pos[2, k + 1] - pos[2, k]
+                norm = math.hypot(tx, tz)
+                tx, tz = tx / norm, tz / norm
+                dx, dz = tx * dx - tz * dz, tz * dx + tx * dz
+            force[0, k] += (1 - w) * f * dx
+            force[2, k] += (1 - w) * f * dz
+            force[0, k + 1] += w * f * dx
+            force[2, k + 1] += w * f * dz
+
     def apply_forces(self, rod, time) -> None:
         vel, pos = rod.velocity_collection, rod.position_collection
         force = rod.external_forces
@@ -276,6 +318,8 @@ class FingerLoads:
                               self.m_a, self.dl, self.v_before, self.normal, force, rod.external_torques)
         else:
             force += self.weight
+        if self.point_loads:
+            self._add_point_loads(pos, force, float(time))
         if self.boxes:
             contact = self._contact(pos, vel)
             force += contact
@@ -298,51 +342,91 @@ class FingerLoads:
         radius = self.scenario.finger.collision_radius
         out = np.zeros_like(pos)
         x, z = pos[0], pos[2]
-        for box in self.boxes:
+        anchored = self.settings["friction_law"] == "anchored"
+        if anchored and self.node_anchor is None:
+            self.node_anchor = np.full((len(self.boxes), 2, x.size), np.nan)
+        for b, box in enumerate(self.boxes):
             dist, nx, nz = box.signed_distance(x, z)
             touching = dist < radius
             if touching.any():
-                f = self._penalty(radius - dist, nx, nz, vel[0], vel[2], box.friction, self.c_contact) * touching
+                slip = None
+                if anchored and box.friction > 0:  # the node's tangential offset from its anchor [m]
+                    anchor = self.node_anchor[b]
+                    fresh = touching & np.isnan(anchor[0])
+                    anchor[:, fresh] = x[fresh], z[fresh]
+                    anchor[:, ~touching] = np.nan
+                    slip = np.where(touching, (x - anchor[0]) * nz - (z - anchor[1]) * nx, 0.0)
+                f, slid = self._penalty(radius - dist, nx, nz, vel[0], vel[2], box.friction, self.c_contact, slip)
+                f *= touching
+                if slid is not None:  # a sliding anchor follows the node, at the cap's offset
+                    moved = touching & slid.astype(bool)
+                    offset = -f[2][moved] / self.settings["contact_stiffness"]
+                    anchor[0, moved] = x[moved] - offset * nz[moved]
+                    anchor[1, moved] = z[moved] + offset * nx[moved]
                 out[0] += f[0]
                 out[2] += f[1]
+            elif anchored:
+                self.node_anchor[b] = np.nan
             if dist.min() < radius + 1.5 * self.dl:  # else no corner can reach an element's axis
-                self._corner_contacts(out, x, z, vel, box, radius)
+                self._corner_contacts(out, x, z, vel, b, box, radius, anchored)
+            elif anchored:
+                self.corner_anchor[b] = np.nan
         return out
 
-    def _corner_contacts(self, out, x, z, vel, box, radius) -> None:
-        """Box corners touching an element's axis between its nodes (0 < t < 1), into `out`."""
+    def _corner_contacts(self, out, x, z, vel, b, box, radius, anchored) -> None:
+        """Box corners touching an element's axis between its nodes (0 < t < 1), into `out`; an
+        anchored corner's slip is the rod's material arclength that passed it since it stuck."""
         mu = box.friction
         ex, ez = np.diff(x), np.diff(z)
         length2 = ex * ex + ez * ez
-        for kx, kz in box.corners():
+        for k, (kx, kz) in enumerate(box.corners()):
             t = ((kx - x[:-1]) * ex + (kz - z[:-1]) * ez) / length2
             qx, qz = x[:-1] + t * ex - kx, z[:-1] + t * ez - kz
             dist = np.hypot(qx, qz)
             hit = (t > 0) & (t < 1) & (dist < radius)
             if not hit.any():
+                self.corner_anchor[b, k] = np.nan
                 continue
             i, t, dist = np.nonzero(hit)[0], t[hit], dist[hit]
             nx, nz = qx[hit] / dist, qz[hit] / dist
             vx = (1 - t) * vel[0, i] + t * vel[0, i + 1]
             vz = (1 - t) * vel[2, i] + t * vel[2, i + 1]
             c = (1 - t) * self.c_contact[i] + t * self.c_contact[i + 1]
-            f = self._penalty(radius - dist, nx, nz, vx, vz, mu, c)
+            slip = None
+            if anchored and mu > 0:
+                s_here = (i + t) * self.dl  # the corner's material arclength on the rod [m]
+                if np.isnan(self.corner_anchor[b, k]):
+                    self.corner_anchor[b, k] = s_here[0]
+                # the material's offset along the tangent (nz, -nx): the element's axis, signed
+                sign = np.sign(ex[i] * nz - ez[i] * nx)
+                slip = sign * (self.corner_anchor[b, k] - s_here)
+            f, slid = self._penalty(radius - dist, nx, nz, vx, vz, mu, c, slip)
+            if slid is not None and slid.any():
+                self.corner_anchor[b, k] = s_here[0] - sign[0] * f[2][0] / self.settings["contact_stiffness"]
             for row, comp in ((0, f[0]), (2, f[1])):
                 np.add.at(out[row], i, (1 - t) * comp)
                 np.add.at(out[row], i + 1, t * comp)
 
-    def _penalty(self, depth, nx, nz, vx, vz, mu, c):
-        """Penalty force (fx, fz) [N] at contact points of overlap `depth` with outward normal n."""
+    def _penalty(self, depth, nx, nz, vx, vz, mu, c, slip=None):
+        """Penalty force (fx, fz, f_t) [N] at contact points of overlap `depth` with outward normal n,
+        f_t its friction along the tangent (nz, -nx); and, for anchored friction (`slip`: the offset
+        [m] from the anchor along that tangent), where it slid (the cap held), else None."""
         st = self.settings
         vn = vx * nx + vz * nz
         fn = np.maximum(st["contact_stiffness"] * depth - c * vn, 0.0)
-        fx, fz = fn * nx, fn * nz
-        if mu > 0:
+        fx, fz, ft, slid = fn * nx, fn * nz, np.zeros_like(fn), None
+        if mu > 0 and slip is not None:  # stick spring and damper, capped at mu N (elastic-plastic)
+            trial = -st["contact_stiffness"] * slip - c * (vx * nz - vz * nx)
+            cap = mu * fn
+            slid = np.abs(trial) > cap
+            ft = np.clip(trial, -cap, cap)
+            fx, fz = fx + ft * nz, fz - ft * nx
+        elif mu > 0:
             vtx, vtz = vx - vn * nx, vz - vn * nz
             speed = np.hypot(vtx, vtz)
             scale = mu * fn * np.tanh(speed / st["slip_velocity"]) / np.maximum(speed, 1e-12)
             fx, fz = fx - scale * vtx, fz - scale * vtz
-        return np.array([fx, fz])
+        return np.array([fx, fz, ft]), slid
 
     # ------------------------------------------------------------------ damping
 
