@@ -175,6 +175,7 @@ class MujocoRod(_Mujoco):
     }
     quick_settings = {"n_elements": 8, "dt": 4e-3}
     models_out_of_plane_gravity = True
+    models_point_loads = True  # xfrc_applied shared linearly by the two vertices around the load
     out_of_plane = ("gravity has a y component: the 3-D rod may leave the x–z plane; the actuator couple, "
                     "drag and added mass act in the x–z plane only")
 
@@ -236,6 +237,9 @@ class MujocoRod(_Mujoco):
         self.views(n)
         self.xfrc[:] = self.weight_fix
         self.tip_weight = self.weight_fix[-2:, ::2].ravel().tolist()
+        self.point_loads = self.rod_point_loads()
+        rows = {r for k, *_ in self.point_loads for r in (k - 1, k) if r >= 0}
+        self.load_rows = sorted(rows - {n - 2, n - 1})  # the tip's two rows are rewritten every step anyway
         self.stiffen_clamp_cell()
         if self.fluid:
             self.notes.append("drag (normal velocity, per vertex cell) and added mass applied by hand: "
@@ -288,6 +292,39 @@ class MujocoRod(_Mujoco):
         else:
             w = self.tip_weight
         self.xfrc[-2:, ::2] = ((w[0] - fx, w[1] - fz), (w[2] + fx, w[3] + fz))
+        if self.point_loads:
+            self.add_point_loads(t)
+
+    def rod_point_loads(self) -> list:
+        """[[loads]] as (free-vertex row k - 1 of the vertex at s = k l, its share 1 - w, the share w of the
+        next vertex, magnitude Ramp, direction (x, z), follower); the clamp vertex's share goes to the pin."""
+        from trhbench.actuation import Ramp
+
+        out = []
+        for ld in self.scenario.loads:
+            u = ld.arclength / self.l
+            k = min(int(u), self.n - 1)
+            out.append((k, u - k, Ramp(ld.force), (ld.direction[0], ld.direction[2]), ld.kind == "follower"))
+        return out
+
+    def add_point_loads(self, t: float) -> None:
+        """The point loads of time t [s] on the vertices around each; a follower's direction turns with
+        its edge (from +x on the straight finger). Rows other than the tip's two are reset first."""
+        xfrc, p = self.xfrc, self.xpos
+        if not self.fluid:
+            xfrc[self.load_rows] = self.weight_fix[self.load_rows]
+        for k, w, ramp, (dx, dz), follower in self.point_loads:
+            f = ramp(t)
+            if follower:
+                tx, tz = p[k + 2, 0] - p[k + 1, 0], p[k + 2, 2] - p[k + 1, 2]
+                norm = math.hypot(tx, tz)
+                tx, tz = tx / norm, tz / norm
+                dx, dz = tx * dx - tz * dz, tz * dx + tx * dz
+            if k > 0:  # vertex k (row k - 1); the clamp vertex (k = 0) is pinned
+                xfrc[k - 1, 0] += (1 - w) * f * dx
+                xfrc[k - 1, 2] += (1 - w) * f * dz
+            xfrc[k, 0] += w * f * dx
+            xfrc[k, 2] += w * f * dz
 
     def fluid_forces(self):
         """Normal drag, the lagged correction that leaves added mass on the normal only, and the added

@@ -93,9 +93,13 @@ class Context:
 
 
 def _last_change(scenario) -> float:
-    """Time [s] after which the actuator's schedule is constant."""
+    """Time [s] after which the actuator's schedule and every point load's are constant."""
     act = scenario.actuator
-    times, values = act.pressure or act.moment
+    return max([_settles_at(*(act.pressure or act.moment)), *(_settles_at(*ld.force) for ld in scenario.loads)])
+
+
+def _settles_at(times, values) -> float:
+    """Time [s] of a schedule's last change."""
     last = len(values) - 1
     while last > 0 and values[last - 1] == values[-1]:
         last -= 1
@@ -151,6 +155,28 @@ def _part_ref(ctx, tangent: bool) -> float | None:
     if not ctx.scenario.obstacles:
         return None
     return ctx.ref.contact_tangential_force_n if tangent else ctx.ref.contact_normal_force_n
+
+
+def _friction_ratio(ctx) -> float | None:
+    """|F_t / F_n| of the engine's net contact force, along the reference's contact tangent and normal."""
+    fn, ft = _along(ctx, False), _along(ctx, True)
+    return None if fn is None or ft is None or fn <= 1e-12 else abs(ft) / fn
+
+
+def _sliding_mu(ctx) -> float | None:
+    """mu where the reference's contacts all slide at the final time on obstacles of one friction
+    coefficient (there |T/N| = mu is the closed form), else None."""
+    contacts = ctx.ref.data.get("contacts") or []
+    if not contacts or any(c.get("state") != "slip" for c in contacts):
+        return None
+    mus = {ctx.scenario.obstacles[c["obstacle"]].friction for c in contacts}
+    mu = mus.pop() if len(mus) == 1 else 0.0
+    return mu if mu > 0 else None
+
+
+def _friction_ratio_error(ctx) -> float | None:
+    mu, ratio = _sliding_mu(ctx), _friction_ratio(ctx)
+    return None if mu is None or ratio is None else 100.0 * (ratio / mu - 1)
 
 
 def _difference(a, b):
@@ -230,6 +256,13 @@ _ALL = [
            "half-range of the contact force's magnitude over the final window; above 1 % of the larger of "
            "the reference's and the engine's force the engine is not at rest (chatter, creep)",
            lambda ctx: ctx.window[1] if ctx.scenario.obstacles else None),
+    Metric("contact_friction_ratio", "1", FINAL, None, "{:.3f}", 0.0,
+           "|F_t / F_n| of the net contact force along the reference's contact tangent and normal, at the final "
+           "time: at most mu while a contact sticks, mu while it slides", _settled(_friction_ratio), label="|T/N|"),
+    Metric("friction_ratio_error_pct", "%", FINAL, "zero", "{:+.1f}", 0.5,
+           "100 (|T/N| / mu - 1) where the reference's contacts all slide at the final time (Coulomb: |T/N| = mu, "
+           "a closed form independent of the reference's force); None where a contact sticks",
+           _settled(_friction_ratio_error), label="T/N err [%]"),
     Metric("contact_force_creep_pct_per_s", "%/s", FINAL, "zero", "{:+.2f}", 0.1,
            "least-squares slope of |F| over the second half of the hold (after the load's last change), in % "
            "of the larger of the reference's and the engine's force per second; a held Coulomb contact does "
