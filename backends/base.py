@@ -136,6 +136,9 @@ class Backend:
     validation_claims: dict = {}
     validation_unsupported: dict = {}  # {family: the measured reason it cannot meet a useful claim}
     validation_subset: int | None = None
+    # the engine's measured limit on held Coulomb friction, a note on every row with a frictional
+    # obstacle ("" where its held grasp keeps the reference's force: benchmarks/friction_creep.py)
+    friction_caveat: str = ""
 
     def __init__(self, scenario: Scenario, settings: dict):
         self.scenario = scenario

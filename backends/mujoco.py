@@ -419,8 +419,14 @@ class MujocoChain(_Mujoco):
         "narrow_support": {"tip_angle_error_pct": 5, "contact_force_error_pct": 3},
         "tip_on_face": {"tip_angle_error_pct": 2, "contact_force_error_pct": 3},
     }
+    friction_caveat = (
+        "with the pyramidal cone MuJoCo's soft friction slides at well below mu N (friction_slide: |T/N| = 0.178 "
+        "for mu 0.3) and a held grasp creeps to the frictionless state (grasp_cube_friction: +55 % at 1 s, +86 % "
+        "at 5 s). The elliptic cone with impratio 1e4 slides at mu (0.300) and holds without drift, but the "
+        "chain's tip then holds far beyond the reference on the frictional_tip family (force median +100 %, "
+        "seed 1), so the defaults stay; mujoco_rod takes impratio 1e4 (benchmarks/friction_creep.py, issue 29)")
     validation_unsupported = {
-        "frictional_tip": "held Coulomb friction creeps toward the frictionless state (soft contacts): force p90 46 % on seed 1; the elliptic cone with 20 no-slip iterations stops it on edges but holds the tip beyond the reference, +121 % median (issue 29)",
+        "frictional_tip": "held Coulomb friction creeps toward the frictionless state (soft contacts): force p90 46 % on seed 1; the elliptic cone with 20 no-slip iterations stops it on edges but holds the tip beyond the reference, +121 % median, and with impratio 1e4 +100 % median (issue 29)",
         "frictional_support": "the pyramidal cone chatters on a frictional edge (10 of 20 not settled on seed 1), the settled ones creep: force p90 28 % (issue 29)",
     }
 

@@ -237,9 +237,16 @@ class PybulletChain(Backend):
         "tip_on_face": {"tip_angle_error_pct": 0.2, "contact_force_error_pct": 0.2},
     }
     validation_unsupported = {
-        "frictional_tip": "the chain holds a frictional contact early, with a fraction of mu N: force p90 38 % on seed 1 (issue 29)",
-        "frictional_support": "the chain holds a frictional edge early: force p90 20 % on seed 1 (issue 29)",
+        "frictional_tip": "the chain holds a frictional contact early, with a fraction of mu N: force p90 38 % on seed 1 (issue 29; friction_caveat)",
+        "frictional_support": "the chain holds a frictional edge early: force p90 20 % on seed 1 (issue 29; friction_caveat)",
     }
+    friction_caveat = (
+        "the chain's friction is shared between Bullet's contact solve (each bounded by mu N) and the adapter's "
+        "lagged friction load in its implicit joint step, so the pair can hold up to about 2 mu N: it sticks early "
+        "(grasp_cube_friction: |T/N| = 0.09 against mu 0.5, force +53 % from 1 to 5 s, no drift) and reports half "
+        "the sliding friction (friction_slide: |T/N| = 0.150 for mu 0.3; 0.075 for mu 0.15). Bullet's cone "
+        "friction, ERP, split impulse, warm starting, 500 iterations and friction anchors leave it unchanged; "
+        "without the lagged load the grasp's tip reads -25 % (benchmarks/friction_creep.py, issue 29)")
     settings_schema = {
         "links": Integer(20, "number of elastic joints n (links of length L / n); 20 keeps the shipped "
                          "scenarios within 0.2 % in tip angle (docs/backends/pybullet.md)", ge=2),

@@ -81,14 +81,14 @@ def study(name: str, sc: spec.Scenario) -> list[str]:
             break
         wall = time.perf_counter() - t0
         total, fn, ft = components(final, ref)
-        change = "—" if previous is None else f"{100 * abs(total / previous - 1):.2f} %"
+        change = "—" if not previous else f"{100 * abs(total / previous - 1):.2f} %"  # none after a missed contact
         rows.append(f"| {name} | {nx}x{ny}x{nz} | {math.degrees(final['tip_angle_rad']):.2f} "
                     f"({pct(math.degrees(final['tip_angle_rad']), ref['tip_angle_deg'])}) | {fn:.4f} "
                     f"({pct(fn, ref['contact_normal_force_n'])}) | {ft:.4f} ({pct(ft, ref['contact_tangential_force_n'])}) "
                     f"| {change} | {ref['tip_angle_deg']:.2f} | {ref['contact_normal_force_n']:.4f} | "
                     f"{ref['contact_tangential_force_n']:.4f} | {wall:.0f} |")
         print(rows[-1], flush=True)
-        if previous is not None and abs(total / previous - 1) * 100 < REFINE_TOL:
+        if previous and abs(total / previous - 1) * 100 < REFINE_TOL:
             break
         previous = total
     return rows

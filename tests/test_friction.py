@@ -54,3 +54,13 @@ def test_pyelasticas_anchored_friction_sticks():
     sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, duration=0.9))
     x = {round(f["t_s"], 2): f["x_m"][-1] for f in simulate(sc, "pyelastica", quick=True).frames}
     assert abs(x[0.9] - x[0.5]) < 5e-6
+
+
+def test_an_engine_whose_friction_does_not_hold_says_so_on_frictional_rows_only():
+    from trhbench.backends import registry
+
+    assert registry.load_class("mujoco_chain").friction_caveat
+    frictional = simulate(spec.load("grasp_cube_friction"), "mujoco_chain", quick=True)
+    frictionless = simulate(spec.load("grasp_cube"), "mujoco_chain", quick=True)
+    assert any(n.startswith("held friction: ") for n in frictional.notes)
+    assert not any(n.startswith("held friction: ") for n in frictionless.notes)
