@@ -38,6 +38,7 @@ class ExudynBeam(Backend):
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
     models_contact_thickness = True  # node spheres and edge faces sit finger.collision_radius from the axis
+    models_point_loads = True  # LoadForceVector on a body marker at the load's arclength, set every step
     why_not = {"models_out_of_plane_gravity": "a 2-D beam in the x–z plane cannot bend sideways"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
     validation_claims = {
@@ -67,6 +68,9 @@ class ExudynBeam(Backend):
         "contact_damping_ratio": Quantity(0.5, "contact damping as a fraction of critical for one element's "
                                           "mass on the contact's stiffness (it vanishes at rest; without it "
                                           "the finger bounced on a narrow support for ever)", units.NONE, ge=0, le=10),
+        "friction_zone": Quantity(1e-3, "GeneralContact's frictionProportionalZone: below this slip speed the "
+                                  "friction force is proportional to it (a held load creeps at about its share "
+                                  "of mu N times this)", units.VELOCITY, gt=0, le=1),
     }
     quick_settings = {"n_elements": 8, "dt": 2e-3}
 
@@ -93,6 +97,7 @@ class ExudynBeam(Backend):
         self._add_net_weight()
         self._add_fluid()
         self._add_contact()
+        self._add_point_loads()
         self.theta, self.t, self.loads_applied = 0.0, 0.0, False
         self.kappa0, self.tip_last = 0.0, 0.0
         if not self.static:
@@ -107,6 +112,9 @@ class ExudynBeam(Backend):
 
     def _check_supported(self) -> None:
         sc = self.scenario
+        if self.settings["solver"] == "static" and any(ld.kind == "follower" for ld in sc.loads):
+            raise Unsupported("solver = 'static' takes dead point loads only (a follower's direction would lag "
+                              "the static solve); use solver = 'dynamic'")
         if self.settings["solver"] == "static" and any(b.friction > 0 for b in physics.in_plane_boxes(sc)):
             raise Unsupported("solver = 'static' has no Coulomb friction (GeneralContact regularises it by "
                               "velocity); use solver = 'dynamic'")
@@ -150,6 +158,35 @@ class ExudynBeam(Backend):
         for k in ((0, 1, 3) if self.ancf else (0, 1, 2)):
             marker = self.mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nodes[0], coordinate=k))
             self.clamp.append(self.mbs.AddObject(CoordinateConstraint(markerNumbers=[ground, marker])))
+
+    def _add_point_loads(self) -> None:
+        """[[loads]]: a LoadForceVector on a marker of the element that holds each load's arclength,
+        its vector written before every step (`_set_point_loads`)."""
+        from trhbench.actuation import Ramp
+        from exudyn.itemInterface import LoadForceVector, MarkerBodyPosition
+
+        n, le = len(self.elements), self.scenario.finger.length / len(self.elements)
+        self.point_loads = []
+        for ld in self.scenario.loads:
+            e = min(int(ld.arclength / le), n - 1)
+            local = ld.arclength - e * le - (0.0 if self.ancf else le / 2)  # the 2-D beam's origin is its centre
+            marker = self.mbs.AddMarker(MarkerBodyPosition(bodyNumber=self.elements[e], localPosition=[local, 0, 0]))
+            load = self.mbs.AddLoad(LoadForceVector(markerNumber=marker, loadVector=[0.0, 0.0, 0.0]))
+            self.point_loads.append((load, e, Ramp(ld.force), (ld.direction[0], ld.direction[2]), ld.kind == "follower"))
+
+    def _set_point_loads(self, t: float) -> None:
+        """The point loads' vectors at time t [s]; a follower's turns with its element's chord."""
+        position = self.exu.OutputVariableType.Position
+        for load, e, ramp, (dx, dz), follower in self.point_loads:
+            f = ramp(t)
+            if follower:
+                a = self.mbs.GetNodeOutput(self.nodes[e], position)
+                b = self.mbs.GetNodeOutput(self.nodes[e + 1], position)
+                tx, tz = b[0] - a[0], b[1] - a[1]
+                norm = math.hypot(tx, tz)
+                tx, tz = tx / norm, tz / norm
+                dx, dz = tx * dx - tz * dz, tz * dx + tx * dz
+            self.mbs.SetLoadParameter(load, "loadVector", [f * dx, f * dz, 0.0])
 
     def _add_net_weight(self) -> None:
         """Weight minus buoyancy as a mass-proportional load (an effective gravity w / mu)."""
@@ -202,6 +239,7 @@ class ExudynBeam(Backend):
         gc = self.mbs.AddGeneralContact()
         gc.verboseMode, gc.sphereSphereContact, gc.computeContactForces = 0, False, True
         gc.SetFrictionPairings(_friction_pairings(boxes))
+        gc.frictionProportionalZone = self.settings["friction_zone"]
         ground = self.mbs.AddMarker(MarkerBodyRigid(bodyNumber=self.mbs.AddObject(ObjectGround())))
         for i, ob in enumerate(boxes):
             points, triangles = _box_mesh(ob)
@@ -365,6 +403,8 @@ class ExudynBeam(Backend):
         """Before each dynamic step: the actuator moment from the current tip angle."""
         try:
             self._set_rest_curvature(self.act.moment(t, self._tip_angle()))
+            if self.point_loads:
+                self._set_point_loads(t)
             self._update_edges()
         except Exception as exc:  # kept so that advance() re-raises it instead of Exudyn's wrapper
             self.error = exc
@@ -440,6 +480,8 @@ class ExudynBeam(Backend):
     def _static_residual(self, t_s: float, theta: float) -> float:
         """Solve statically with the moment M(t_s, theta); return (solved tip angle) - theta [rad]."""
         self._set_rest_curvature(self.act.moment(t_s, theta))
+        if self.point_loads:
+            self._set_point_loads(t_s)
         self._solve_static_from_current()
         self.steps += 1
         return self._tip_angle() - theta
