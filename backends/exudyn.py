@@ -68,7 +68,9 @@ class ExudynBeam(Backend):
         "contact_damping_ratio": Quantity(0.5, "contact damping as a fraction of critical for one element's "
                                           "mass on the contact's stiffness (it vanishes at rest; without it "
                                           "the finger bounced on a narrow support for ever)", units.NONE, ge=0, le=10),
-        "friction_zone": Quantity(1e-3, "GeneralContact's frictionProportionalZone: below this slip speed the "
+        # 1e-5: a held grasp keeps its force within 1 % (1e-3: +5 %/s, +52 % after 5 s; 1e-6: 0.03 %/s
+        # at twice the wall time), frictional_tip force p90 21 % -> 0.6 % (benchmarks/friction_creep.py)
+        "friction_zone": Quantity(1e-5, "GeneralContact's frictionProportionalZone: below this slip speed the "
                                   "friction force is proportional to it (a held load creeps at about its share "
                                   "of mu N times this)", units.VELOCITY, gt=0, le=1),
     }

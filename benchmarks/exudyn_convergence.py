@@ -213,7 +213,9 @@ measured in one run). Reproduce with
   solver omits them (they vanish at equilibrium).
 - Contact: `GeneralContact`, spheres of radius thickness/2 on the free nodes against the 12
   triangles of each box that overlaps the finger's width; penalty `contact_stiffness` each side
-  (in series), friction `obstacle.friction` (regularised below 1 mm/s). GeneralContact adds no
+  (in series), friction `obstacle.friction`, proportional to the slip speed below `friction_zone`
+  (GeneralContact's frictionProportionalZone, 1e-5 m/s: at Exudyn's 1e-3 a held grasp crept 5 %/s;
+  results/friction_creep.md). GeneralContact adds no
   Jacobian, so the backend turns on Exudyn's system-wide numerical Jacobian when boxes exist. The
   contact force is minus the sum of GeneralContact's contact forces on the finger's nodes.
 - Unsupported (raised in `build`): gravity along y (out of plane); `solver = "static"` with

@@ -95,8 +95,14 @@ x–z rectangle: the nearest feature is either a node (a sphere, against the rec
 distance and outward normal) or, between two nodes, a box corner against the element's axis (its
 force shared by the two nodes linearly), so a corner cannot slip between coarse nodes.
 F_n = max(0, k δ − c_n v_n) with k = `contact_stiffness` (1e5 N/m: 2 µm of overlap under the 0.2 N
-grasp) and c_n a fraction of each node's critical damping; Coulomb friction μ F_n tanh(|v_t| /
-`slip_velocity`) (regularised: no true sticking). The reported force is the mean over the last
+grasp) and c_n a fraction of each node's critical damping. Coulomb friction (`friction_law`,
+default `anchored`): a stick spring of the same k from where the contact stuck (a node's position,
+or the material arclength a corner touched), with the normal damping, capped at μ F_n; beyond the
+cap the anchor slides with the contact. A held load then moves the contact by T/k only (0.3 µm),
+where the former `tanh` law (μ F_n tanh(|v_t| / `slip_velocity`), still selectable) let it creep
+at about slip_velocity: the held grasp_cube_friction read +78 % after 5 s, anchored +4.8 % without
+drift, and friction_slide slides at |T/N| = μ (results/friction_creep.md, results/friction_slide.md).
+The reported force is the mean over the last
 `advance()` of minus the sum of these forces.
 
 **Fluid.** Weight minus buoyancy (`net_weight_per_length`) on the nodes; quadratic drag from each
