@@ -79,3 +79,20 @@ def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
     assert np.sum(volumes) == pytest.approx(polygon * sc.finger.width, rel=1e-9)
     run = subprocess.run(["ccx", "-i", "calculix"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert "ERROR" not in run.stdout and "displacements" in (tmp_path / "calculix.dat").read_text()
+
+
+@pytest.mark.slow
+def test_the_frictional_reference_holds_against_calculix_at_nu_0():
+    # the independent check of issue 29, coarse: CalculiX's rounded cap rolls and slides under
+    # surface-to-surface Coulomb friction; at nu = 0 its bending stiffness is the beam's EI. The
+    # published refinement (results/calculix_friction.md) moves F by 0.15 % from this mesh
+    from trhbench import reference
+
+    sc = spec.load("grasp_cube_friction")
+    sc = dataclasses.replace(sc, finger=dataclasses.replace(sc.finger, poisson_ratio=0.0))
+    ref = reference.static(sc)
+    final = simulate(sc, "calculix", {"elements_length": 20, "elements_width": 2, "elements_thickness": 2}).final
+    f, n = np.asarray(final["contact_force_n"]), np.asarray(ref["contact_normal"])
+    t = np.array([n[2], 0.0, -n[0]])
+    assert f @ n == pytest.approx(ref["contact_normal_force_n"], rel=0.02)
+    assert f @ t == pytest.approx(ref["contact_tangential_force_n"], rel=0.02)
