@@ -60,10 +60,9 @@ class PyElasticaRod(Backend):
         "motion_in_fluid": {"traj_rms_error_pct": 0.5, "traj_max_dev_deg": 0.5},
         "narrow_support": {"tip_angle_error_pct": 2, "contact_force_error_pct": 2},
         "tip_on_face": {"tip_angle_error_pct": 0.5, "contact_force_error_pct": 1},
-    }
-    validation_unsupported = {
-        "frictional_tip": "Coulomb friction regularised below slip_velocity, so a held grasp creeps: force p90 53 % on seed 1 (issue 29)",
-        "frictional_support": "Coulomb friction regularised below slip_velocity, so a held edge creeps: force p90 29 % on seed 1 (issue 29)",
+        # with the anchored friction law (issue 29; the tanh law crept: force p90 53 % and 29 %)
+        "frictional_tip": {"tip_angle_error_pct": 0.25, "contact_force_error_pct": 1},
+        "frictional_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 9},
     }
     settings_schema = {
         "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4),
