@@ -28,6 +28,9 @@ from trhbench.simulate import simulate
 
 REFINE_TOL = 0.5  # [%] change of |F| between two meshes that ends the refinement
 MESHES = ((20, 2, 2), (40, 2, 4), (80, 2, 8))  # elements along L, across w, through h
+# a narrow edge is resolved by the elements along L: refined there first (4 through h are enough)
+EDGE_MESHES = ((40, 2, 4), (80, 2, 4), (160, 2, 4))
+TIMEOUT = 3600.0  # [s] of one ccx run: the finest meshes take long on a busy 2-core machine
 OUT = Path(__file__).resolve().parents[1] / "results" / "calculix_friction.md"
 
 
@@ -46,10 +49,11 @@ def propped(friction: float) -> spec.Scenario:
                        "friction": friction}]})
 
 
-def cases() -> list[tuple[str, spec.Scenario]]:
-    return [("grasp_cube_friction", spec.load("grasp_cube_friction")),
-            ("grasp_cube_underwater", spec.load("grasp_cube_underwater")),
-            ("propped edge, mu 0.3", propped(0.3))]
+def cases() -> list[tuple[str, spec.Scenario, tuple]]:
+    """(name, scenario, meshes from coarse to fine)."""
+    return [("grasp_cube_friction", spec.load("grasp_cube_friction"), MESHES),
+            ("grasp_cube_underwater", spec.load("grasp_cube_underwater"), MESHES),
+            ("propped edge, mu 0.3", propped(0.3), EDGE_MESHES)]
 
 
 def at_nu0(sc: spec.Scenario) -> spec.Scenario:
@@ -66,16 +70,16 @@ def pct(value: float, ref: float) -> str:
     return f"{100 * (value - ref) / abs(ref):+.2f} %" if abs(ref) > 1e-12 else "—"
 
 
-def study(name: str, sc: spec.Scenario) -> list[str]:
+def study(name: str, sc: spec.Scenario, meshes: tuple) -> list[str]:
     """Rows of one case: each mesh until converged, then the verdict."""
     sc = at_nu0(sc)
     ref = reference.static(sc)
     rows, previous = [], None
-    for nx, ny, nz in MESHES:
+    for nx, ny, nz in meshes:
         t0 = time.perf_counter()
         try:
             final = simulate(sc, "calculix", {"elements_length": nx, "elements_width": ny,
-                                              "elements_thickness": nz}).final
+                                              "elements_thickness": nz, "timeout": TIMEOUT}).final
         except RuntimeError as exc:  # a row, not the end of the study
             rows.append(f"| {name} | {nx}x{ny}x{nz} | failed: {exc} | | | | | | |")
             break
@@ -100,7 +104,7 @@ HEAD = ("| case (nu = 0) | mesh | tip [deg] (err) | F_n [N] (err) | F_t [N] (err
 
 def main(publish: bool) -> None:
     print(HEAD, flush=True)
-    rows = [row for name, sc in cases() for row in study(name, sc)]
+    rows = [row for name, sc, meshes in cases() for row in study(name, sc, meshes)]
     if publish:
         OUT.write_text("\n".join([
             "# CalculiX at nu = 0 against the frictional reference", "",
@@ -108,7 +112,7 @@ def main(publish: bool) -> None:
             f"- {registry.load_class('calculix').version()}, {platform.machine()}, {time.strftime('%Y-%m-%d')}",
             "- the finger's Poisson ratio set to 0 (no 3-D plate stiffening: the solid bends with the beam's EI); "
             "rounded tip cap of C3D6 wedges, surface-to-surface Coulomb friction, static load path",
-            f"- each case refined (elements along L and through h doubled) until |F| changes by less than "
+            f"- each case refined (grasps: elements along L and through h doubled; the edge: along L) until |F| changes by less than "
             f"{REFINE_TOL} % from the coarser mesh; the last row of a case is its converged value",
             "- errors against `trhbench.reference.static` of the same nu = 0 spec (the discrete elastica with "
             "Coulomb contact along the load path); F_n, F_t along the reference's contact normal and tangent", "",
