@@ -84,3 +84,14 @@ def test_bench_validate_writes_tables_scenarios_and_resumes(tmp_path):
 def test_bad_validate_arguments_are_usage_errors(tmp_path, args, words):
     proc = bench("validate", *args, "--out", str(tmp_path / "v"))
     assert proc.returncode == 2 and words in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_backend_rerun_at_new_settings_replaces_its_rows():
+    from trhbench.commands.validate import latest_records
+
+    def rec(backend, settings):
+        return {"scenario": "free_bending_1_0-v1", "backend": backend, "settings": settings}
+
+    doc = {"records": [rec("pymunk", {"n_links": 30})],
+           "other_records": [rec("pymunk", {"n_links": 20}), rec("mujoco_rod", {"impratio": 1e4}), rec("mujoco_rod", {})]}
+    assert latest_records(doc) == [rec("pymunk", {"n_links": 30}), rec("mujoco_rod", {"impratio": 1e4})]

@@ -82,12 +82,24 @@ def main(args) -> int:
         print(f"wrote {len(records)} of {len(cases)} cases; finish with --resume {run_dir}", file=sys.stderr)
         return INTERRUPTED
     doc = results.read(run_dir / "results.json")
-    every = list(doc["records"]) + list(doc.get("other_records") or [])
+    every = latest_records(doc)
     path = write_tables(every, run_dir, args)
     print(path.read_text(encoding="utf-8"))
     if args.publish:
         publish(run_dir, Path(args.publish))
     return 0
+
+
+def latest_records(doc: dict) -> list[dict]:
+    """One record per scenario-backend pair: this invocation's, else the first of the earlier ones
+    (other_records keeps the last invocation's records before older ones), so that a backend rerun at
+    new settings replaces its earlier rows instead of adding to them."""
+    out, seen = [], set()
+    for r in list(doc["records"]) + list(doc.get("other_records") or []):
+        if (r["scenario"], r["backend"]) not in seen:
+            seen.add((r["scenario"], r["backend"]))
+            out.append(r)
+    return out
 
 
 def write_tables(records: list[dict], run_dir: Path, args) -> Path:
