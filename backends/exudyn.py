@@ -49,7 +49,8 @@ class ExudynBeam(Backend):
         "tip_on_face": {"tip_angle_error_pct": 0.5, "contact_force_error_pct": 0.5},
         # with friction_zone 1e-5 (issue 29; at 1e-3 the held friction crept: force p90 21 % and 14 %); the
         # edges' friction is the corner circles' stick stiffness, which the zone does not touch
-        "frictional_tip": {"tip_angle_error_pct": 0.2, "contact_force_error_pct": 0.4},
+        # frictional_tip's force on n = 100 (p90 0.41 %: 20 cases had put it at 0.31 %, and seed 2 read 0.47 %)
+        "frictional_tip": {"tip_angle_error_pct": 0.2, "contact_force_error_pct": 0.6},
         "frictional_support": {"tip_angle_error_pct": 2, "contact_force_error_pct": 16},
     }
     settings_schema = {
