@@ -53,3 +53,19 @@ class NeedsMissing(Straight):
 class CannotDoIt(Straight):
     def build(self):
         raise Unsupported("no fluid model")
+
+
+class Hog(Straight):
+    """Allocates 16 GiB at t >= 0.1 s: a model sized past any memory limit."""
+
+    def fail(self):
+        self.held = np.ones(2**31)
+
+
+class ReportsLimit(Straight):
+    """Fails with the address-space limit its process runs under, so a test can read it."""
+
+    def fail(self):
+        import resource
+
+        raise RuntimeError(f"RLIMIT_AS={resource.getrlimit(resource.RLIMIT_AS)[0]}")

@@ -4,9 +4,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
+import threading
 
-from trhbench import commands
+from trhbench import commands, execution
 
 
 def _command_names() -> list[str]:
@@ -25,11 +27,28 @@ def main(argv=None) -> int:
         module.add_parser(sub)
         modules[name.rstrip("_")] = module  # import_.py is `bench import` (a Python keyword)
     args = parser.parse_args(argv)
+    previous = _terminate_as_interrupt()
     try:
         return modules[args.command].main(args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        execution.release_run_dir()  # the run directories this command owned are free for the next one
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _terminate_as_interrupt():
+    """SIGTERM (`kill`, batch schedulers) ends any command the way Ctrl-C does: its cleanup runs and
+    it exits 130. Returns the handler it replaced (None off the main thread, where none can be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _interrupt)
 
 
 if __name__ == "__main__":

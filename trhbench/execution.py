@@ -9,11 +9,15 @@ Run-directory semantics (docs/results-format.md):
 - `resume` never drops a finished record: those of cases not in this invocation are kept in
   results.json under `other_records`;
 - results.json is replaced atomically, and once an interrupt is being handled further signals
-  are held off until it is written.
+  are held off until it is written;
+- one process at a time writes a run directory: `lock_run_dir` takes an advisory lock on
+  DIR/.trhbench.lock before any check and holds it until the command ends.
 """
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import shutil
 import signal
 import sys
@@ -33,8 +37,52 @@ RUN_FILES = ("results.json", "results.csv", JOURNAL, "report.md", "plots", "swee
              "sweep_plan.json", "validation.md", "scenarios")
 
 
+LOCK_FILE = ".trhbench.lock"  # flock'ed by the one process writing the directory; holds its pid
+_HELD: dict[str, int] = {}  # resolved directory -> lock file descriptor, for the directories this process owns
+
+
 class RunDirError(ValueError):
     """A run directory that cannot be used as asked (exit status 2)."""
+
+
+# --- ownership -----------------------------------------------------------------------------------
+
+
+def lock_run_dir(run_dir: Path, option: str = "--out") -> bool:
+    """Own run_dir until `release_run_dir` (or the process ends): an exclusive `flock` on
+    DIR/.trhbench.lock, the directory created if needed. Returns False if this process owned it
+    already. RunDirError names the pid of another process that owns it."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"{option} {run_dir}: exists and is not a directory")
+    key = str(run_dir.resolve())
+    if key in _HELD:
+        return False
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        raise RunDirError(f"{option} {run_dir}: cannot write there: {exc.strerror or exc}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise RunDirError(f"{option} {run_dir}: in use by another bench process (pid {holder}); wait until it "
+                          "ends, or use another directory") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    _HELD[key] = fd
+    return True
+
+
+def release_run_dir(run_dir: Path | None = None) -> None:
+    """Give up the lock of run_dir (None: of every directory this process owns)."""
+    keys = list(_HELD) if run_dir is None else [str(Path(run_dir).resolve())]
+    for key in keys:
+        fd = _HELD.pop(key, None)
+        if fd is not None:
+            os.close(fd)  # closing the descriptor releases the flock
 
 
 # --- the run directory ---------------------------------------------------------------------------
@@ -46,10 +94,10 @@ def previous_run_files(run_dir: Path) -> list[str]:
 
 
 def claim_run_dir(run_dir: Path, *, force: bool = False, option: str = "--out") -> Path:
-    """Make run_dir ready for a new run: refused if it holds a run (unless `force`: cleared) or cannot be written."""
+    """Make run_dir ready for a new run: locked (`lock_run_dir`), then refused if it holds a run
+    (unless `force`: cleared, stale temporary files too) or cannot be written."""
     run_dir = Path(run_dir)
-    if run_dir.exists() and not run_dir.is_dir():
-        raise RunDirError(f"{option} {run_dir}: exists and is not a directory")
+    lock_run_dir(run_dir, option)
     found = previous_run_files(run_dir) if run_dir.is_dir() else []
     if found and not force:
         raise RunDirError(f"{option} {run_dir}: holds a previous run ({', '.join(found)}); use --resume {run_dir} "
@@ -57,7 +105,18 @@ def claim_run_dir(run_dir: Path, *, force: bool = False, option: str = "--out") 
     check_writable(run_dir, option)
     for name in found:
         _remove(run_dir / name)
+    remove_stale_temporaries(run_dir)
     return run_dir
+
+
+def remove_stale_temporaries(run_dir: Path) -> list[str]:
+    """Remove the temporary files an interrupted atomic write left in run_dir (`.results.json.XXXX`);
+    only called by the process that owns the directory, so none of them is being written."""
+    names = [f".{name}." for name in RUN_FILES + ("sweep_plan.json",)]
+    stale = [p for p in Path(run_dir).glob(".*") if p.is_file() and any(p.name.startswith(n) for n in names)]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return [p.name for p in stale]
 
 
 def check_writable(run_dir: Path, option: str = "--out") -> None:
@@ -194,19 +253,28 @@ def references_for(scenarios: list[spec.Scenario], timeout_s: float = 600.0, wor
     """The reference of each scenario, keyed by `results.reference_key(id, spec_hash)`: one per (id, spec_hash).
 
     Computed before any case runs (`workers` at once), so that no reference process shares the
-    machine with a timed case.
+    machine with a timed case. An interrupt kills the reference workers at once.
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from trhbench.runner import reference_for  # isolated, with the case timeout, cached, never raising
+    from trhbench.runner import Live, reference_for  # isolated, with the case timeout, cached, never raising
 
     unique = list({results.reference_key(s.id, s.spec_hash): s for s in scenarios}.items())
-    with ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="trhbench-ref") as pool:
-        done = pool.map(lambda item: reference_for(item[1], timeout_s), unique)
-        return dict(zip((k for k, _ in unique), done))
+    live = Live()
+    pool = ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="trhbench-ref")
+    try:
+        done = list(pool.map(lambda item: reference_for(item[1], timeout_s, live), unique))
+    finally:
+        live.stop()  # after an interrupt the pool's threads end once their workers are killed
+        pool.shutdown(wait=True, cancel_futures=True)
+    return dict(zip((k for k, _ in unique), done))
 
 
 # --- running -------------------------------------------------------------------------------------
+
+
+class RunWriteError(OSError):
+    """The run directory could not be written (a full disk): the message says how to finish the run."""
 
 
 def execute(cases: list[Case], run_dir: Path, scenarios: list[spec.Scenario], *, workers: int = 1,
@@ -217,35 +285,72 @@ def execute(cases: list[Case], run_dir: Path, scenarios: list[spec.Scenario], *,
     batch : cases of one backend per process (`runner.iter_cases`; None: automatic).
 
     Returns the records in case order and whether the run is complete (False after an interrupt,
-    when results.json holds the cases finished so far).
+    when results.json holds the cases finished so far). RunWriteError when run_dir cannot be written.
     """
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    slots, others, old_refs = _reused(cases, run_dir) if resume else ([None] * len(cases), [], {})
+    took = lock_run_dir(run_dir)
+    try:
+        return _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, batch)
+    finally:
+        if took:
+            release_run_dir(run_dir)
+
+
+def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, batch) -> tuple[list[dict], bool]:
+    from trhbench.runner import remove_stale_temp_dirs
+
+    remove_stale_temp_dirs()  # those of a harness killed with -9, which could not remove its own
+    slots, others, refs = _reused(cases, run_dir) if resume else ([None] * len(cases), [], {})
     todo = [i for i, r in enumerate(slots) if r is None]
-    timeout, started = max((c.timeout_s for c in cases), default=600.0), time.monotonic()
-    print(f"references of {len(scenarios)} scenario(s): static and dynamic, cached by spec hash ...", file=sys.stderr)
-    refs = {**old_refs, **references_for(scenarios, timeout, 1 if scheduler else workers)}
-    print(f"references ready in {time.monotonic() - started:.0f} s", file=sys.stderr)
-    bar, complete = Progress(len(cases), len(cases) - len(todo)), False
-    # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
-    results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
-    with held_signals() as gate, open(run_dir / JOURNAL, "a", encoding="utf-8") as journal:
+    bar, complete, failure = None, False, None
+    info = results.manifest(command)  # now, so that an interrupt's write of results.json is quick
+    with held_signals() as gate:
         try:
-            gate.open()
-            complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch)
+            gate.open()  # from here a signal stops the run and what is finished is written
+            refs.update(_references(cases, scenarios, workers, scheduler))
+            bar = Progress(len(cases), len(cases) - len(todo))
+            # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
+            results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
+            with open(run_dir / JOURNAL, "a", encoding="utf-8") as journal:
+                complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch)
             gate.close()
         except KeyboardInterrupt:  # the handler closed the gate: no second one can cut what follows
             print("\ninterrupted: keeping the finished cases", file=sys.stderr)
-        bar.close()
+        except OSError as exc:  # a full disk: the running cases are ended, the finished ones kept
+            gate.close()
+            failure = exc
+        if bar is not None:
+            bar.close()
         records = [r for r in slots if r is not None]
-        extra = {"cases_total": len(cases), "cases_done": len(records), "complete": complete,
-                 "workers": None if scheduler else workers, "scheduler": scheduler,
-                 "batch": None if scheduler else ("auto" if batch is None else batch)}
-        results.write(run_dir, records, refs, command=command, extra_manifest=extra, other_records=others)
+        failure = _write_results(run_dir, records, refs, others, info, complete and failure is None,
+                                 len(cases), workers, scheduler, batch) or failure
+    if failure is not None:
+        raise RunWriteError(f"{run_dir}: cannot write: {failure.strerror or failure}; the finished cases are kept "
+                            f"as far as they could be written; free space, then finish with --resume {run_dir}")
     if complete:
         (run_dir / JOURNAL).unlink(missing_ok=True)
     return records, complete
+
+
+def _references(cases, scenarios, workers, scheduler) -> dict:
+    """`references_for` of the run's scenarios, with progress lines."""
+    timeout, started = max((c.timeout_s for c in cases), default=600.0), time.monotonic()
+    print(f"references of {len(scenarios)} scenario(s): static and dynamic, cached by spec hash ...", file=sys.stderr)
+    refs = references_for(scenarios, timeout, 1 if scheduler else workers)
+    print(f"references ready in {time.monotonic() - started:.0f} s", file=sys.stderr)
+    return refs
+
+
+def _write_results(run_dir, records, refs, others, info, complete, total, workers, scheduler, batch) -> OSError | None:
+    """results.json and results.csv of the records; the OSError if they could not be written."""
+    extra = {"cases_total": total, "cases_done": len(records), "complete": complete,
+             "workers": None if scheduler else workers, "scheduler": scheduler,
+             "batch": None if scheduler else ("auto" if batch is None else batch)}
+    try:
+        results.write(run_dir, records, refs, extra_manifest=extra, other_records=others, info=info)
+    except OSError as exc:
+        return exc
+    return None
 
 
 def _reused(cases: list[Case], run_dir: Path) -> tuple[list, list[dict], dict]:

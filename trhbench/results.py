@@ -148,13 +148,15 @@ def _strict_record(record: dict) -> dict:
 
 
 def write(run_dir, records: list[dict], references: dict, command=None, extra_manifest=None,
-          other_records=None) -> Path:
+          other_records=None, info: dict | None = None) -> Path:
     """Write DIR/results.json and DIR/results.csv (strict JSON); returns the JSON path.
 
     other_records : finished records of cases not in this run, kept on resume (written when any).
+    info : the manifest, if taken already (`manifest(command)`: about a second the first time, which
+        an interrupted run must not wait for)
     """
     run_dir = Path(run_dir)
-    info = manifest(command)
+    info = dict(info) if info is not None else manifest(command)
     info.update(extra_manifest or {})
     records = [_strict_record(r) for r in records]
     doc = {"schema_version": SCHEMA_VERSION, "manifest": info, "references": references, "records": records}

@@ -38,6 +38,58 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 AUTO_BATCH = 50  # cases per process where batching is automatic: a lost batch re-runs at most 50 alone
 POLL_S = 0.01  # (seconds) how often a batch's parent looks for the next finished case
+MEMORY_SHARE = 0.8  # of the machine's memory, split between the cases at once: the default worker limit
+MEMORY_FLOOR = 2 << 30  # (bytes) the default limit is never below this: an engine's start alone may need 1 GB
+_memory_limit: int | None = None  # (bytes) set by `set_memory_limit`; None: `default_memory_limit()`
+
+
+def default_memory_limit(workers: int = 1) -> int:
+    """Address space [bytes] a worker may take by default: MEMORY_SHARE of the machine's memory over
+    `workers` cases at once, at least MEMORY_FLOOR."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return max(MEMORY_FLOOR, int(total * MEMORY_SHARE / max(1, workers)))
+
+
+def set_memory_limit(limit_bytes: int | None) -> None:
+    """The address-space limit [bytes] of every worker started from now on (None: the default)."""
+    global _memory_limit
+    _memory_limit = limit_bytes
+
+
+def memory_limit() -> int:
+    """The address-space limit [bytes] each worker runs under (`resource.RLIMIT_AS`)."""
+    return _memory_limit if _memory_limit is not None else default_memory_limit()
+
+
+def temp_dir(kind: str) -> tempfile.TemporaryDirectory:
+    """A temporary directory named after this process (trhbench-PID-KIND-...), so that one left by a
+    killed process can be told from a live one's (`remove_stale_temp_dirs`)."""
+    return tempfile.TemporaryDirectory(prefix=f"trhbench-{os.getpid()}-{kind}-")
+
+
+def remove_stale_temp_dirs() -> int:
+    """Remove the temporary directories of trhbench processes that no longer run; returns how many."""
+    import re
+    import shutil
+
+    removed = 0
+    for path in Path(tempfile.gettempdir()).glob("trhbench-*-*"):
+        match = re.match(r"trhbench-(\d+)-", path.name)
+        if not match or not path.is_dir() or path.stat().st_uid != os.getuid() or _alive(int(match.group(1))):
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process of that pid
+        return True
+    return True
 
 
 @dataclass(frozen=True)
@@ -241,10 +293,10 @@ def _batch_records(cases: list[Case], live: Live, fork: bool | None):
         jobs = [_job(c) for c in cases]
     except Exception:  # e.g. a scenario file gone: each case then gets its own row
         return 0, None
-    with tempfile.TemporaryDirectory(prefix="trhbench-batch-") as tmp:
+    with temp_dir("batch") as tmp:
         inp, out, err = Path(tmp, "batch.json"), Path(tmp, "out"), Path(tmp, "stderr.txt")
         out.mkdir()
-        inp.write_text(json.dumps({"batch": jobs}))
+        inp.write_text(json.dumps({"batch": jobs, "limits": _limits(sum(c.timeout_s for c in cases))}))
         since = time.time()  # wall clock, as the result files' mtimes: when the worker began each case
         proc = _Worker((str(inp), str(out), str(err)), live, _can_fork() if fork is None else fork)
         try:
@@ -410,11 +462,17 @@ def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None
     return raw
 
 
+def _limits(timeout_s: float) -> dict:
+    """What a worker enforces on itself (`worker.limit`): its memory, and its own end shortly after
+    the parent's timeout, which holds even if the parent is killed."""
+    return {"memory_bytes": memory_limit(), "timeout_s": timeout_s, "parent_pid": os.getpid()}
+
+
 def _attempt(job: dict, timeout_s: float, live: Live, fork: bool) -> dict:
     """One run of a worker job; a died worker's record carries its exit_code."""
-    with tempfile.TemporaryDirectory(prefix="trhbench-") as tmp:
+    with temp_dir("case") as tmp:
         inp, out, err = Path(tmp, "case.json"), Path(tmp, "out.json"), Path(tmp, "stderr.txt")
-        inp.write_text(json.dumps(job))
+        inp.write_text(json.dumps({**job, "limits": _limits(timeout_s)}))
         started = time.perf_counter()
         proc = _Worker((str(inp), str(out), str(err)), live, fork)
         try:
@@ -426,14 +484,27 @@ def _attempt(job: dict, timeout_s: float, live: Live, fork: bool) -> dict:
         elapsed = time.perf_counter() - started
         tail = err.read_text(errors="replace")[-2000:] if err.exists() else ""
         if code != 0 or not out.exists():
-            why = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
-            return {"status": "failed", "message": f"worker process died ({why})", "stderr_tail": tail,
-                    "exit_code": code}
+            return {"status": "failed", "message": died_message(code, tail), "stderr_tail": tail, "exit_code": code}
         raw = json.loads(out.read_text())
         raw["process_s"] = elapsed
         if raw["status"] == "failed":
             raw["stderr_tail"] = tail
         return raw
+
+
+OUT_OF_MEMORY = ("MemoryError", "bad_alloc", "Cannot allocate memory", "out of memory", "Out of memory")
+
+
+def died_message(code: int, stderr_tail: str) -> str:
+    """Why a worker ended without its result: the signal or exit status, and the memory limit where its
+    stderr says an allocation failed."""
+    try:
+        why = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
+    except ValueError:  # a signal number Python has no name for
+        why = f"signal {-code}"
+    if any(word in stderr_tail for word in OUT_OF_MEMORY):
+        why += f"; out of memory under its limit of {memory_limit() / 2**30:.3g} GiB (--memory-limit)"
+    return f"worker process died ({why})"
 
 
 def _can_fork() -> bool:
@@ -487,6 +558,7 @@ class _Worker:
 def _forked_worker(inp: str, out: str, err: str) -> None:
     """Child side of a forked `_Worker`: own process group, stdout and stderr to a file, then the worker."""
     os.setsid()  # its own group, so a timeout also kills what the engine started
+    _release_fork_server()
     fd = os.open(err, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -495,6 +567,21 @@ def _forked_worker(inp: str, out: str, err: str) -> None:
     worker.main([inp, out])
     sys.stdout.flush(), sys.stderr.flush()
     os._exit(0)  # skip the parent's atexit hooks that the fork inherited
+
+
+def _release_fork_server() -> None:
+    """Close the fork server's liveness pipe that every forked child inherits: the server ends when the
+    harness does only once no child holds it, and its end is what kills the workers (`worker.limit`)."""
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)
+    fd = getattr(server, "_forkserver_alive_fd", None)
+    if fd is not None:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+        server._forkserver_alive_fd = None
 
 
 def _kill_group(pid: int) -> None:

@@ -30,6 +30,9 @@ def add_execution_options(p, default_workers: int | None) -> None:
                    "(finished records of other cases stay in DIR's results.json)")
     p.add_argument("--force", action="store_true",
                    help="replace the run in --out DIR (its results, report and plots are removed first)")
+    p.add_argument("--memory-limit", type=memory_size, default=None, metavar="SIZE",
+                   help="address space each case's process may take, e.g. 4GB or 512MiB (default 80%% of this "
+                        "machine's memory over --workers, at least 2 GiB); a case past it is a failed row")
     add_batch_option(p)
 
 
@@ -48,6 +51,24 @@ def batch_size(text: str) -> int:
         value = 0
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of cases >= 1")
+    return value
+
+
+SIZE_UNITS = {"B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12,
+              "KIB": 2**10, "MIB": 2**20, "GIB": 2**30, "TIB": 2**40}
+MEMORY_RANGE = (64 * 2**20, 2**50)  # (bytes) below 64 MiB no interpreter starts; 1 PiB is no limit at all
+
+
+def memory_size(text: str) -> int:
+    """--memory-limit SIZE: a number and a unit (B, KB, MB, GB, TB, KiB, MiB, GiB, TiB) to bytes."""
+    import re
+
+    match = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?)\s*([A-Za-z]+)\s*", text)
+    unit = match and SIZE_UNITS.get(match.group(2).upper())
+    value = int(float(match.group(1)) * unit) if unit else None
+    if value is None or not MEMORY_RANGE[0] <= value <= MEMORY_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a size with a unit between 64MiB and 1PiB, "
+                                         "e.g. 4GB or 512MiB")
     return value
 
 
@@ -75,14 +96,20 @@ def parse_value(value: str):
         return tomllib.loads(f"v = {value}")["v"]
     except (tomllib.TOMLDecodeError, RecursionError):
         return value.strip()
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise UsageError(f"{value[:40]}...: {exc}") from None
+
+
+MAX_TIMEOUT_S = 1e6  # (seconds, 11.6 days) past this the clocks that enforce a timeout overflow (1e300 did)
 
 
 def check_timeout(value, where: str = "--timeout") -> float:
-    """A per-case timeout [s]: finite and > 0 (None: the default)."""
+    """A per-case timeout [s]: > 0 and at most MAX_TIMEOUT_S (None: the default)."""
     if value is None:
         return DEFAULT_TIMEOUT_S
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise UsageError(f"{where} {value!r}: expected a finite number of seconds > 0")
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0
+            or value > MAX_TIMEOUT_S):
+        raise UsageError(f"{where} {value!r}: expected a number of seconds > 0 and <= {MAX_TIMEOUT_S:g}")
     return float(value)
 
 
@@ -92,6 +119,9 @@ def check_execution(args) -> None:
         args.workers = (os.cpu_count() or 1) if args.quick else 1
     if args.workers < 1:
         raise UsageError(f"--workers {args.workers}: expected at least 1")
+    from trhbench import runner
+
+    runner.set_memory_limit(getattr(args, "memory_limit", None) or runner.default_memory_limit(args.workers))
     if args.scheduler and importlib.util.find_spec("distributed") is None:
         raise UsageError("--scheduler needs dask distributed: pip install 'trhbench[sweep]'")
 
@@ -106,6 +136,7 @@ def run_dir_of(args, default: str = "runs/latest") -> Path:
     if args.resume:
         return _resume_dir(args)
     out = Path(args.out or default)
+    execution.lock_run_dir(out)  # before any check: a second writer must not pass them while this one starts
     scratch = out.resolve() == Path(default).resolve()
     if scratch and execution.previous_run_files(out) and not args.force:
         print(f"replacing the previous run in {out} (the default directory; --out DIR keeps runs apart)",
@@ -122,8 +153,10 @@ def _resume_dir(args) -> Path:
         raise UsageError("--resume keeps the finished cases; --force replaces them: give one of them")
     if not run_dir.is_dir():
         raise UsageError(f"--resume {args.resume}: no such run directory")
+    execution.lock_run_dir(run_dir, "--resume")
     execution.previous_records(run_dir)  # an unreadable results.json is a usage error, before any work
     execution.check_writable(run_dir, "--resume")
+    execution.remove_stale_temporaries(run_dir)
     return run_dir
 
 

@@ -12,7 +12,7 @@ from trhbench import results, spec
 from trhbench.backends import registry
 from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
                                       parse_overrides, run_dir_of)
-from trhbench.execution import INTERRUPTED, execute, unique_cases
+from trhbench.execution import INTERRUPTED, RunWriteError, execute, unique_cases
 from trhbench.runner import Case
 
 
@@ -75,8 +75,12 @@ def main(args) -> int:
     except (spec.SpecError, UsageError, ValueError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                resume=bool(args.resume), command=command_line(), batch=args.batch)
+    try:
+        records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
+                                    resume=bool(args.resume), command=command_line(), batch=args.batch)
+    except RunWriteError as exc:  # a full disk: the message says how to finish the run
+        print(str(exc), file=sys.stderr)
+        return 1
     path = run_dir / "results.json"
     if not complete:
         print(f"wrote {len(records)} of {len(cases)} cases to {path}; finish with --resume {run_dir}", file=sys.stderr)

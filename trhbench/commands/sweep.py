@@ -16,7 +16,7 @@ from trhbench import results, spec, sweep, units
 from trhbench.backends import registry
 from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
                                       parse_overrides, parse_value, run_dir_of, split_assignment)
-from trhbench.execution import INTERRUPTED, execute
+from trhbench.execution import INTERRUPTED, RunWriteError, execute
 from trhbench.runner import case_key, resolved_settings
 
 PLAN_FILE = "sweep_plan.json"  # the plan of a sweep, so that `--resume DIR` alone can finish it
@@ -202,8 +202,12 @@ def main(args) -> int:
         return 2
     results.atomic_write(run_dir / PLAN_FILE, json.dumps(plan.to_dict(), indent=1))
     print(f"sweep: {len(cases)} cases", file=sys.stderr)
-    records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                resume=bool(args.resume), command=command_line(), batch=args.batch)
+    try:
+        records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
+                                    resume=bool(args.resume), command=command_line(), batch=args.batch)
+    except RunWriteError as exc:  # a full disk: the message says how to finish the run
+        print(str(exc), file=sys.stderr)
+        return 1
     manifest = results.read(run_dir)["manifest"]
     written = sweep.write(run_dir, sweep.analyse(records, plan), manifest)
     if not complete:

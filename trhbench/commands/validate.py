@@ -15,7 +15,7 @@ from pathlib import Path
 from trhbench import families, results, spec, validation
 from trhbench.backends import registry
 from trhbench.commands.common import UsageError, add_execution_options, check_timeout, command_line, run_dir_of
-from trhbench.execution import INTERRUPTED, execute, unique_cases
+from trhbench.execution import INTERRUPTED, RunWriteError, execute, unique_cases
 from trhbench.runner import Case
 
 DEFAULT_SEED, DEFAULT_N = 1, 20
@@ -76,8 +76,12 @@ def main(args) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     print(f"validate: {len(scenarios)} scenarios, {len(cases)} cases (seed {args.seed})", file=sys.stderr)
-    records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                resume=bool(args.resume), command=command_line(), batch=args.batch)
+    try:
+        records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
+                                    resume=bool(args.resume), command=command_line(), batch=args.batch)
+    except RunWriteError as exc:  # a full disk: the message says how to finish the run
+        print(str(exc), file=sys.stderr)
+        return 1
     if not complete:
         print(f"wrote {len(records)} of {len(cases)} cases; finish with --resume {run_dir}", file=sys.stderr)
         return INTERRUPTED
