@@ -34,7 +34,7 @@ def main(argv=None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     finally:
-        if previous is not None:
+        if previous is not None and signal.getsignal(signal.SIGTERM) is _interrupt:  # not if a run left it ignored
             signal.signal(signal.SIGTERM, previous)
         execution.release_run_dir()  # the run directories this command owned are free for the next one
 

@@ -10,6 +10,7 @@ import json
 from dataclasses import dataclass
 
 from trhbench.metrics.registry import METRICS, TIMING as TIMING_KIND, accuracy_metrics, magnitude
+from trhbench.report import md_cell
 
 # From the metric registry: every error metric, and the timings with a better direction
 ACCURACY = {m.name: m for m in accuracy_metrics()}
@@ -140,5 +141,6 @@ def markdown(rows: list[Row]) -> str:
     lines = ["| case | metric | old | new | ratio | |", "|---|---|---|---|---|---|"]
     for r in rows:
         ratio = "—" if r.ratio is None else f"{r.ratio:.3f}"
-        lines.append(f"| {r.case} | {r.metric} | {_fmt(r.old)} | {_fmt(r.new)} | {ratio} | {'REGRESSED' if r.regressed else ''} |")
+        cells = [md_cell(c) for c in (r.case, r.metric, _fmt(r.old), _fmt(r.new))]
+        lines.append(f"| {' | '.join(cells)} | {ratio} | {'REGRESSED' if r.regressed else ''} |")
     return "\n".join(lines)

@@ -390,6 +390,7 @@ class Gate:
 
     def __init__(self):
         self.state = "before"
+        self.interrupted = False
 
     def open(self) -> None:
         self.state = "open"
@@ -402,6 +403,7 @@ class Gate:
             print("still writing results.json; one moment", file=sys.stderr)
             return
         self.state = "closed" if self.state == "open" else self.state
+        self.interrupted = True
         raise KeyboardInterrupt
 
 
@@ -417,4 +419,5 @@ def held_signals():
         yield gate
     finally:
         for sig, old in previous.items():
-            signal.signal(sig, old)
+            # once interrupted the command is ending: a second signal must not cut its last lines short
+            signal.signal(sig, signal.SIG_IGN if gate.interrupted else old)

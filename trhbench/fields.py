@@ -212,14 +212,23 @@ def _shown(values, limit: int = 8) -> str:
     return "[" + ", ".join(items) + (f", ... ({len(values)} in all)" if len(values) > limit else "") + "]"
 
 
+MAX_PROBLEMS = 50  # lines of problems reported; the rest are counted (8 million lines of unknown keys took 959 MB)
+
+
 @dataclass
 class Problems:
-    """Collects one line per invalid value: 'FILE: FIELD = VALUE: expected ...'."""
+    """Collects one line per invalid value: 'FILE: FIELD = VALUE: expected ...'; past MAX_PROBLEMS
+    lines, one last line counts the others."""
 
     source: str
     lines: list = dc_field(default_factory=list)
+    more: int = 0
 
     def add(self, where: str, value, message: str) -> None:
+        if len(self.lines) >= MAX_PROBLEMS:
+            self.more += 1
+            self.lines[MAX_PROBLEMS:] = [f"{self.source}: and {self.more} more problem(s) (the first {MAX_PROBLEMS} are shown)"]
+            return
         shown = "" if value is REQUIRED else f" = {_short_repr(value)}"
         self.lines.append(f"{self.source}: {where}{shown}: {message}")
 

@@ -166,7 +166,7 @@ def shape_figure(scenario_id: str, records: list[dict], reference: dict, colors:
     shape = reference.get("shape")
     if shape:
         ax.plot(_mm(shape["x_m"]), _mm(shape["z_m"]), color=REFERENCE_COLOR, lw=1.5, ls="--",
-                label=f"reference ({reference.get('tip_angle_deg', float('nan')):.1f}°)", zorder=5)
+                label=f"reference ({_shown(reference.get('tip_angle_deg'))}°)", zorder=5)
     for r in records:
         if r["status"] == "ok" and r.get("shape"):
             err = (r.get("metrics") or {}).get("tip_angle_error_pct")
@@ -189,14 +189,15 @@ def tip_angle_figure(scenario_id: str, records: list[dict], reference: dict, col
     for r in records:
         series = r.get("series") or {}
         if r["status"] == "ok" and series.get("t_s"):
-            ax.plot(series["t_s"], series["tip_angle_deg"], color=colors[r["backend"]], lw=1.8, label=r["backend"])
+            ax.plot(_floats(series["t_s"]), _floats(series.get("tip_angle_deg")), color=colors[r["backend"]], lw=1.8,
+                    label=r["backend"])
     ref = reference.get("tip_angle_deg")
-    if ref is not None:
+    if isinstance(ref, (int, float)) and abs(ref) < PLOTTABLE:
         ax.axhline(ref, color="#777777", ls="--", lw=1.2, label=f"static reference, final load ({ref:.1f}°)")
     dyn = reference.get("dynamic") or {}
     if dyn.get("t_s"):  # drawn on top, thin, so engines that agree with it do not hide it
-        ax.plot(dyn["t_s"], dyn["tip_angle_deg"], color=REFERENCE_COLOR, ls="-.", lw=1.3, zorder=5,
-                label=f"dynamic reference (±{dyn.get('error_deg', 0):.1g}°)")
+        ax.plot(_floats(dyn["t_s"]), _floats(dyn.get("tip_angle_deg")), color=REFERENCE_COLOR, ls="-.", lw=1.3,
+                zorder=5, label=f"dynamic reference (±{_shown(dyn.get('error_deg'), '.1g')}°)")
     ax.set(xlabel="time t [s]", ylabel="tip angle [deg] (toward −z)", title=f"{scenario_id}: tip angle")
     ax.grid(alpha=0.3)
     _legend(ax, loc="best", outside=True)
@@ -214,12 +215,12 @@ def trajectory_error_figure(scenario_id: str, records: list[dict], reference: di
     for r in records:
         series = r.get("series") or {}
         if r["status"] == "ok" and series.get("t_s"):
-            ref = np.interp(series["t_s"], dyn["t_s"], dyn["tip_angle_deg"])
-            ax.plot(series["t_s"], np.asarray(series["tip_angle_deg"]) - ref, color=colors[r["backend"]], lw=1.6,
-                    label=r["backend"])
+            ref = np.interp(_floats(series["t_s"]), _floats(dyn["t_s"]), _floats(dyn.get("tip_angle_deg")))
+            ax.plot(_floats(series["t_s"]), np.asarray(_floats(series.get("tip_angle_deg"))) - ref,
+                    color=colors[r["backend"]], lw=1.6, label=r["backend"])
     ax.axhline(0.0, color=REFERENCE_COLOR, lw=1.0)
     ax.set(xlabel="time t [s]", ylabel="tip angle − dynamic reference [deg]",
-           title=f"{scenario_id}: trajectory error (reference's own error ±{dyn.get('error_deg', 0):.1g}°)")
+           title=f"{scenario_id}: trajectory error (reference's own error ±{_shown(dyn.get('error_deg'), '.1g')}°)")
     ax.grid(alpha=0.3)
     _legend(ax, loc="best", outside=True)
     _not_shown_note(ax, records)
@@ -235,14 +236,15 @@ def contact_force_figure(scenario_id: str, records: list[dict], reference: dict,
     label = "supply pressure [kPa]"
     for r in ok:
         load, label = _load_axis(r["series"], scenario)
-        force = [math.nan if f is None else f for f in r["series"].get("contact_force_n") or []]
+        force = _floats(r["series"].get("contact_force_n"))
         if force and not all(math.isnan(f) for f in force):
             ax.plot(load, force, color=colors[r["backend"]], lw=1.8, label=r["backend"])
         else:
             ax.plot([], [], color=colors[r["backend"]], label=f"{r['backend']} (force not measured)")
-    if reference.get("contact_force_n") is not None and ok:
-        ax.plot(_load_axis(ok[0]["series"], scenario)[0][-1], reference["contact_force_n"], marker="*", ms=14,
-                color=REFERENCE_COLOR, ls="none", label=f"reference, final load ({reference['contact_force_n']:.3g} N)")
+    ref_force = _floats([reference.get("contact_force_n")])[0]
+    if math.isfinite(ref_force) and ok:
+        ax.plot(_load_axis(ok[0]["series"], scenario)[0][-1], ref_force, marker="*", ms=14,
+                color=REFERENCE_COLOR, ls="none", label=f"reference, final load ({ref_force:.3g} N)")
     ax.set(xlabel=label, ylabel="contact force on obstacles [N]", title=f"{scenario_id}: contact force over load")
     ax.grid(alpha=0.3)
     _legend(ax, loc="best", outside=True)
@@ -257,10 +259,10 @@ def _load_axis(series: dict, scenario) -> tuple[list[float], str]:
         from trhbench.model import Actuation
 
         act = Actuation(scenario)
-        return [act.moment(t, 0.0) * 1e3 for t in series["t_s"]], "prescribed moment [mN·m]"
+        return _floats([act.moment(t, 0.0) for t in _floats(series["t_s"])], 1e3), "prescribed moment [mN·m]"
     if any(series.get("pressure_pa") or ()):
         return _kpa(series["pressure_pa"]), "supply pressure [kPa]"
-    return list(series["t_s"]), "time t [s]"
+    return _floats(series["t_s"]), "time t [s]"
 
 
 ERROR_VIEWS = (("tip_angle_error_pct", "|final tip angle error| vs static reference [%]", "rest state"),
@@ -308,7 +310,9 @@ def _error_rtf_point(record: dict, key: str = "tip_angle_error_pct"):
     """(record, real-time factor, |error| [%] floored) of an ok record with metric `key`, or None."""
     m = record.get("metrics") or {}
     rtf, err = m.get("realtime_factor"), m.get(key)
-    if record["status"] != "ok" or err is None or not rtf or not math.isfinite(rtf) or rtf <= 0:
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (rtf, err))
+    # both log axes span a decade either side of the points: 1e300 keeps those limits finite
+    if record["status"] != "ok" or not numbers or not 1 / PLOTTABLE < rtf < PLOTTABLE or not abs(err) < PLOTTABLE:
         return None
     return record, rtf, max(abs(err), ERROR_FLOOR_PCT)
 
@@ -329,25 +333,38 @@ def _error_rtf_legends(ax, doc: dict, colors: dict, scenarios: list[str]) -> Non
     _not_shown_note(ax, doc["records"])
 
 
-def write_all(doc: dict, run_dir) -> list[Path]:
-    """Write every plot of a run into DIR/plots/; returns the PNG paths."""
+def write_all(doc: dict, run_dir, notes: list | None = None) -> list[Path]:
+    """Write every plot of a run into DIR/plots/; returns the PNG paths.
+
+    A figure that cannot be drawn from the values in `doc` (anything `results.read` accepts) is left
+    out, and a line saying why is appended to `notes`.
+    """
     out = Path(run_dir) / "plots"
     out.mkdir(parents=True, exist_ok=True)
+    notes = [] if notes is None else notes
     colors = palette(list(dict.fromkeys(r["backend"] for r in doc["records"])))
     paths = []
     for sid in scenario_order(doc):
         records, ref = records_of(doc, sid), reference_of(doc, sid)
         scenario, name = load_scenario(records), file_stem(sid)
-        paths.append(_save(shape_figure(sid, records, ref, colors, scenario), out / f"shape_{name}.png"))
-        paths.append(_save(tip_angle_figure(sid, records, ref, colors), out / f"tip_angle_{name}.png"))
-        figure = trajectory_error_figure(sid, records, ref, colors)
-        if figure is not None:
-            paths.append(_save(figure, out / f"trajectory_error_{name}.png"))
+        figures = {f"shape_{name}.png": lambda: shape_figure(sid, records, ref, colors, scenario),
+                   f"tip_angle_{name}.png": lambda: tip_angle_figure(sid, records, ref, colors),
+                   f"trajectory_error_{name}.png": lambda: trajectory_error_figure(sid, records, ref, colors)}
         if _has_contact(scenario, ref, records):
-            figure = contact_force_figure(sid, records, ref, colors, scenario)
-            paths.append(_save(figure, out / f"contact_force_{name}.png"))
-    paths.append(_save(error_rtf_figure(doc, colors), out / "error_vs_rtf.png"))
-    return paths
+            figures[f"contact_force_{name}.png"] = lambda: contact_force_figure(sid, records, ref, colors, scenario)
+        paths += [path for file, make in figures.items() if (path := _drawn(make, out / file, notes))]
+    path = _drawn(lambda: error_rtf_figure(doc, colors), out / "error_vs_rtf.png", notes)
+    return paths + ([path] if path else [])
+
+
+def _drawn(make, path: Path, notes: list) -> Path | None:
+    """The figure `make()` returns saved at path; None when there is none, or it cannot be drawn (a note)."""
+    try:
+        figure = make()
+        return None if figure is None else _save(figure, path)
+    except Exception as exc:  # values a figure cannot show (a run's file may hold any number): a note, not a crash
+        notes.append(f"plot {path.name} not drawn: {type(exc).__name__}: {str(exc)[:200]}")
+        return None
 
 
 def _has_contact(scenario, reference: dict, records: list[dict]) -> bool:
@@ -374,9 +391,26 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+PLOTTABLE = 1e300  # magnitudes past this (1e308 wall times) overflow axis limits and transforms
+
+
+def _floats(values, scale: float = 1.0) -> list[float]:
+    """Values times scale as floats, None and unplottable magnitudes as NaN (a gap in the line)."""
+    out = []
+    for v in values or ():
+        x = math.nan if v is None else float(v) * scale
+        out.append(x if math.isfinite(x) and abs(x) < PLOTTABLE else math.nan)
+    return out
+
+
 def _mm(values) -> list[float]:
-    return [v * 1e3 for v in values]
+    return _floats(values, 1e3)
 
 
 def _kpa(values) -> list[float]:
-    return [v / 1e3 for v in values]
+    return _floats(values, 1e-3)
+
+
+def _shown(value, fmt: str = ".1f") -> str:
+    """A number for a legend, or "n/a" (a reference without that value)."""
+    return format(value, fmt) if isinstance(value, (int, float)) and math.isfinite(value) else "n/a"

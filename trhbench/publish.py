@@ -93,9 +93,73 @@ def _manifest_lines(doc: dict) -> list[str]:
             f"- versions: {versions}"]
 
 
-def publish(doc: dict, run_dir: Path, out_dir: Path, readme: Path | None = None) -> list[Path]:
-    """Write the published comparison of `doc` (from `run_dir`) into `out_dir`; returns the files."""
+LISTING = ".published.json"  # the files a publish wrote into its directory: the only ones it replaces or removes
+FIXED = ("README.md", "summary.md", "manifest.json", "results.json", "results.csv", "index.html")
+# what a run directory holds besides the names above: another run's data is never published over
+RUN_MARKERS = ("report.md", "records.partial.jsonl", "sweep.json", "sweep_plan.json", "validation.json")
+
+
+class PublishError(ValueError):
+    """A directory that cannot be published into as asked (exit status 2)."""
+
+
+def planned_files(doc: dict, run_dir: Path, pages=()) -> list[str]:
+    """The files (paths relative to the target) publishing `doc` from run_dir writes; `pages`: extra names."""
+    plots = sorted(p.name for p in (Path(run_dir) / "plots").glob("*.png")) if (Path(run_dir) / "plots").is_dir() else []
+    return [f"{_name(s)}.md" for s in _by_scenario(doc)] + list(FIXED) + [f"plots/{n}" for n in plots] + list(pages)
+
+
+def own_files(out_dir: Path) -> set[str]:
+    """The files an earlier publish wrote into out_dir: its listing; for a directory published before
+    listings existed, the fixed names and what its README.md and index.html link."""
+    import re
+
+    out_dir = Path(out_dir)
+    try:
+        listed = json.loads((out_dir / LISTING).read_text(encoding="utf-8")).get("files", [])
+        return {f for f in listed if isinstance(f, str)}
+    except (OSError, ValueError, AttributeError):
+        pass
+    try:
+        readme = (out_dir / "README.md").read_text(encoding="utf-8")
+        page = (out_dir / "index.html").read_text(encoding="utf-8") if (out_dir / "index.html").exists() else ""
+    except (OSError, UnicodeDecodeError):
+        return set()
+    if not readme.startswith("# Published comparison"):
+        return set()
+    linked = re.findall(r"\]\(((?:plots/)?[\w.-]+\.(?:md|png))\)", readme) + re.findall(r"href='(viewer_[\w.-]+\.html)'", page)
+    return {*FIXED[:-2], "index.html", *linked}
+
+
+def check_target(run_dir: Path, out_dir: Path, planned: list[str], force: bool = False) -> None:
+    """PublishError unless out_dir may receive the planned files: not the run directory itself, and
+    (unless `force`) holding none of them, nor another run, that an earlier publish did not write."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise PublishError(f"--publish {out_dir}: exists and is not a directory")
+    if out_dir.resolve() == run_dir.resolve():
+        raise PublishError(f"--publish {out_dir}: is the run directory itself; publish into another directory")
+    own = own_files(out_dir)
+    foreign = [n for n in [*planned, *RUN_MARKERS] if (out_dir / n).exists() and n not in own]
+    if foreign and not force:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise PublishError(f"--publish {out_dir}: holds files that no publish wrote ({shown}); publish into another "
+                           "directory, or add --force to replace those (other files are never touched)")
+
+
+def publish(doc: dict, run_dir: Path, out_dir: Path, readme: Path | None = None, pages: dict | None = None,
+            force: bool = False) -> list[Path]:
+    """Write the published comparison of `doc` (from `run_dir`) into `out_dir`; returns the files.
+
+    pages : more files to publish, name -> text (the viewer pages). Refused as `check_target` says;
+    removes only files an earlier publish wrote (`own_files`) that this one does not write again.
+    """
+    pages = pages or {}
+    planned = planned_files(doc, run_dir, pages)
+    check_target(run_dir, out_dir, planned, force)
     out_dir.mkdir(parents=True, exist_ok=True)
+    old = own_files(out_dir)
+    _write_listing(out_dir, old | set(planned))  # first: an interrupted publish still knows what it wrote
     written = []
     summary = summary_table(doc)
     for scenario, records in _by_scenario(doc).items():
@@ -103,6 +167,8 @@ def publish(doc: dict, run_dir: Path, out_dir: Path, readme: Path | None = None)
         atomic_write(path, f"# {scenario}\n\n{report.scenario_table(records)}\n")
         written.append(path)
     plots = _copy_plots(run_dir, out_dir)
+    for name, text in pages.items():
+        atomic_write(out_dir / name, text)
     index = ["# Published comparison", "", *_manifest_lines(doc), "",
              "Errors in percent against the analytic reference (planar elastica at the final load); "
              "RTF = simulated / wall time of stepping, on the machine above. Regenerate with `make bench` "
@@ -117,24 +183,36 @@ def publish(doc: dict, run_dir: Path, out_dir: Path, readme: Path | None = None)
     index += ["", "## Plots", ""] + [f"![{p.stem}](plots/{p.name})" for p in plots]
     atomic_write(out_dir / "README.md", "\n".join(index) + "\n")
     atomic_write(out_dir / "summary.md", summary + "\n")
-    atomic_write(out_dir / "manifest.json", json.dumps(doc["manifest"], indent=1) + "\n")
-    atomic_write(out_dir / "results.json", json.dumps(doc, separators=(",", ":")))
-    atomic_write(out_dir / "index.html", html_page(doc, plots, out_dir))
-    written += [out_dir / n for n in ("README.md", "summary.md", "manifest.json", "results.json", "index.html")]
+    atomic_write(out_dir / "manifest.json", results.dumps(doc["manifest"], indent=1) + "\n")
+    atomic_write(out_dir / "results.json", results.dumps(doc))
+    atomic_write(out_dir / "results.csv", results.to_csv(doc["records"]))
+    atomic_write(out_dir / "index.html", html_page(doc, plots, out_dir, list(pages)))
+    written += [out_dir / n for n in FIXED] + [out_dir / n for n in pages]
+    for stale in sorted(old - set(planned)):  # an earlier publish's plot or page that this one has not
+        if (out_dir / stale).is_file():
+            (out_dir / stale).unlink()
+    _write_listing(out_dir, set(planned))
     if readme is not None and readme.exists():
         embed_in_readme(readme, summary, doc)
     return written + plots
 
 
+def _write_listing(out_dir: Path, files: set[str]) -> None:
+    atomic_write(out_dir / LISTING, json.dumps({"files": sorted(files)}, indent=1) + "\n")
+
+
 def _copy_plots(run_dir: Path, out_dir: Path) -> list[Path]:
+    """The run's PNGs copied into out_dir/plots (nothing else there is touched)."""
     source = run_dir / "plots"
     if not source.is_dir():
         return []
     target = out_dir / "plots"
-    if target.exists():
-        shutil.rmtree(target)
-    shutil.copytree(source, target)
-    return sorted(target.glob("*.png"))
+    target.mkdir(exist_ok=True)
+    copied = []
+    for png in sorted(source.glob("*.png")):
+        shutil.copyfile(png, target / png.name)
+        copied.append(target / png.name)
+    return copied
 
 
 def embed_in_readme(readme: Path, summary: str, doc: dict) -> None:
@@ -151,14 +229,15 @@ def embed_in_readme(readme: Path, summary: str, doc: dict) -> None:
 def _table_html(markdown_table: str) -> str:
     rows = [line.strip().strip("|").split(" | ") for line in markdown_table.splitlines() if line.startswith("|")]
     head, body = rows[0], rows[2:]
-    cells = "".join(f"<th>{html.escape(c.strip())}</th>" for c in head)
+    # the Markdown cells are HTML-escaped already (`report.md_cell`): unescaped once, escaped once
+    cells = "".join(f"<th>{html.escape(html.unescape(c.strip()))}</th>" for c in head)
     lines = [f"<table><tr>{cells}</tr>"]
     for row in body:
-        lines.append("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in row) + "</tr>")
+        lines.append("<tr>" + "".join(f"<td>{html.escape(html.unescape(c.strip()))}</td>" for c in row) + "</tr>")
     return "\n".join(lines + ["</table>"])
 
 
-def html_page(doc: dict, plots: list[Path], out_dir: Path) -> str:
+def html_page(doc: dict, plots: list[Path], out_dir: Path, pages=None) -> str:
     """One self-contained static page: manifest, tables, plots (inlined) and the viewer if present."""
     parts = ["<!doctype html><html><head><meta charset='utf-8'><title>trhbench comparison</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
@@ -174,7 +253,8 @@ def html_page(doc: dict, plots: list[Path], out_dir: Path) -> str:
         data = base64.b64encode(p.read_bytes()).decode()
         parts.append(f"<figure><img alt='{html.escape(p.stem)}' src='data:image/png;base64,{data}'>"
                      f"<figcaption>{html.escape(p.stem)}</figcaption></figure>")
-    viewers = sorted(out_dir.glob("viewer_*.html"))
+    viewers = sorted(Path(p) for p in (pages if pages is not None else out_dir.glob("viewer_*.html"))
+                     if Path(p).name.startswith("viewer_"))
     if viewers:
         links = ", ".join(f"<a href='{v.name}'>{html.escape(v.stem[7:])}</a>" for v in viewers)
         parts.append(f"<h2>Side-by-side viewer</h2><p>Animated 3-D view of every backend's finger, one "

@@ -1,7 +1,14 @@
 """Markdown comparison tables of a run: one table per scenario."""
 from __future__ import annotations
 
+import html
+
 from trhbench.metrics.registry import METRIC_NAMES, cell, table_metrics
+
+
+def md_cell(text) -> str:
+    """Text for a Markdown table cell: HTML escaped (a message may hold `<script>`), no `|`, one line."""
+    return html.escape(str(text), quote=False).replace("|", "/").replace("\r", " ").replace("\n", " ")
 
 
 def _extras(record: dict) -> str:
@@ -18,8 +25,7 @@ def _settings(record: dict) -> str:
 def _status(record: dict) -> str:
     if record["status"] == "ok":
         return "ok"
-    message = record.get("message", "").replace("|", "/").replace("\n", " ")
-    return f"{record['status']}: {message[:160]}"
+    return f"{record['status']}: {md_cell(record.get('message', '')[:160])}"
 
 
 def spread(records: list[dict]) -> str:
@@ -41,7 +47,8 @@ def scenario_table(records: list[dict]) -> str:
     head = ["backend", "status", *[m.label for m in columns], "extra", "settings"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in records:
-        cells = [r["backend"], _status(r), *[cell(r, m.name) for m in columns], _extras(r), _settings(r)]
+        cells = [r["backend"], _status(r), *[md_cell(cell(r, m.name)) for m in columns], md_cell(_extras(r)),
+                 md_cell(_settings(r))]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -59,8 +66,8 @@ def partial_note(doc: dict) -> list[str]:
     return lines
 
 
-def markdown(doc: dict) -> str:
-    """The whole report: manifest summary, then a table per scenario."""
+def markdown(doc: dict, notes=()) -> str:
+    """The whole report: manifest summary, then a table per scenario; `notes` (plots left out, ...) last."""
     from trhbench import plots
 
     info = doc["manifest"]
@@ -80,5 +87,7 @@ def markdown(doc: dict) -> str:
         elif ref.get("contact") not in (None, "none"):
             out += [f"Reference contact: {ref['contact']}.", ""]
         out += [scenario_table(records), ""]
+    if notes:
+        out += ["## Notes", "", *[f"- {md_cell(n)}" for n in notes], ""]
     return "\n".join(out)
 

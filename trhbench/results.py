@@ -17,6 +17,8 @@ from pathlib import Path
 from trhbench import __version__
 from trhbench.backends import registry
 from trhbench.metrics import METRIC_NAMES
+from trhbench.metrics.registry import METRICS
+from trhbench.spec import read_text_bounded
 
 SCHEMA_VERSION = 1
 # the harness's own; each backend's come from the registry (`registry.all_distributions`)
@@ -176,15 +178,27 @@ def read(run_dir) -> dict:
     path = Path(run_dir)
     path = path / "results.json" if path.is_dir() else path
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"), parse_constant=lambda name: None)
+        doc = json.loads(read_text_bounded(path, MAX_RESULTS_BYTES), parse_constant=lambda name: None,
+                         parse_float=_finite_float)
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not UTF-8 text") from None
     except (json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(f"{path}: not valid JSON: {str(exc)[:200]}") from None
+    except MemoryError:
+        raise ValueError(f"{path}: too large to read in the memory this process may use") from None
     problem = document_problem(doc)
     if problem:
         raise ValueError(f"{path}: {problem}")
     return doc
+
+
+MAX_RESULTS_BYTES = 1 << 30  # a sweep of 10^4 cases with their frames is ~0.6 GB; past this, reading needs ~10 GB
+
+
+def _finite_float(text: str) -> float | None:
+    """A JSON number, None where it overflows a float (1e400): the writer writes non-finite values as null."""
+    value = float(text)
+    return value if math.isfinite(value) else None
 
 
 def document_problem(doc) -> str | None:
@@ -199,6 +213,10 @@ def document_problem(doc) -> str | None:
     if "records" not in doc:
         return "records: missing"
     doc.setdefault("manifest", {}), doc.setdefault("references", {})
+    for key, ref in doc["references"].items():
+        problem = reference_problem(ref)
+        if problem:
+            return f"references[{key!r}]{problem}"
     for key in ("records", "other_records"):
         for i, record in enumerate(doc.get(key, [])):
             problem = record_problem(record)
@@ -222,6 +240,107 @@ def record_problem(record) -> str | None:
     for key, kind in (("metrics", dict), ("settings", dict), ("series", dict), ("notes", list)):
         if record.get(key) is not None and not isinstance(record[key], kind):
             return f".{key}: expected a JSON {'object' if kind is dict else 'array'}"
+    return _content_problem(record)
+
+
+def _number(value) -> bool:
+    """A JSON number or null (what the writer writes for a value, finite or not)."""
+    return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
+
+
+def _numbers(value, nested: bool = False) -> bool:
+    """A list of numbers or nulls (`nested`: a list of such lists)."""
+    return isinstance(value, list) and all(_numbers(v) if nested else _number(v) for v in value)
+
+
+def _content_problem(record: dict) -> str | None:
+    """What the writer could not have written in a record's message, metrics, notes, series, shape, frames."""
+    for key in ("message", "backend_version"):
+        if record.get(key) is not None and not isinstance(record[key], str):
+            return f".{key} = {str(record[key])[:40]}: expected a string"
+    for name, value in (record.get("metrics") or {}).items():
+        problem = _metric_problem(name, value)
+        if problem:
+            return problem
+    if not all(isinstance(n, str) for n in record.get("notes") or []):
+        return ".notes: expected an array of strings"
+    for name, value in (record.get("series") or {}).items():
+        if not _numbers(value):
+            return f".series.{name}: expected an array of numbers"
+    return _curve_problem(record.get("shape"), ".shape", ("x_m", "z_m")) or _frames_problem(record.get("frames"))
+
+
+def _metric_problem(name: str, value) -> str | None:
+    metric = METRICS.get(name)
+    if metric is not None and metric.unit == "text":
+        ok, expected = value is None or isinstance(value, str), "a string or null"
+    elif metric is not None:
+        ok, expected = _number(value), "a number or null"
+    else:  # a backend's extra metrics: counts, rates, words
+        ok, expected = _number(value) or isinstance(value, (str, bool)), "a number, a string or null"
+    return None if ok else f".metrics.{name}: expected {expected}"
+
+
+def _curve_problem(shape, where: str, required: tuple) -> str | None:
+    """A centreline {x_m, z_m, ...}: arrays of numbers, x_m and z_m of one length; None is allowed."""
+    if shape is None:
+        return None
+    if not isinstance(shape, dict):
+        return f"{where}: expected a JSON object with {', '.join(required)}, or null"
+    for key in required:
+        if key not in shape:
+            return f"{where}.{key}: missing"
+    for key, value in shape.items():
+        if not _numbers(value):
+            return f"{where}.{key}: expected an array of numbers"
+    if len(shape["x_m"]) != len(shape["z_m"]):
+        return f"{where}: x_m and z_m of different lengths"
+    return None
+
+
+def _frames_problem(frames) -> str | None:
+    if frames is None:
+        return None
+    if not isinstance(frames, dict) or not all(k in frames for k in ("t_s", "x_m", "z_m")):
+        return ".frames: expected a JSON object with t_s, x_m, z_m, or null"
+    if not _numbers(frames["t_s"]) or not _numbers(frames["x_m"], True) or not _numbers(frames["z_m"], True):
+        return ".frames: expected t_s an array of numbers and x_m, z_m arrays of arrays of numbers"
+    if not len(frames["t_s"]) == len(frames["x_m"]) == len(frames["z_m"]):
+        return ".frames: t_s, x_m and z_m of different lengths"
+    if any(len(x) != len(z) for x, z in zip(frames["x_m"], frames["z_m"])):
+        return ".frames: a frame's x_m and z_m of different lengths"
+    return None
+
+
+def reference_problem(ref) -> str | None:
+    """What makes a reference dict unreadable ('.field: expected ...'), or None; a `problem` is allowed."""
+    if ref is None:
+        return None
+    if not isinstance(ref, dict):
+        return ": expected a JSON object"
+    for key in ("tip_angle_deg", "contact_force_n", "contact_normal_force_n", "contact_tangential_force_n"):
+        if not _number(ref.get(key)):
+            return f".{key}: expected a number or null"
+    for key in ("problem", "contact", "model"):
+        if ref.get(key) is not None and not isinstance(ref[key], str):
+            return f".{key}: expected a string"
+    if ref.get("contact_normal") is not None and not _numbers(ref["contact_normal"]):
+        return ".contact_normal: expected an array of numbers"
+    problem = _curve_problem(ref.get("shape"), ".shape", ("x_m", "z_m"))
+    return problem or _dynamic_problem(ref.get("dynamic"))
+
+
+def _dynamic_problem(dyn) -> str | None:
+    if dyn is None:
+        return None
+    if not isinstance(dyn, dict):
+        return ".dynamic: expected a JSON object"
+    if dyn.get("problem") is not None:
+        return None if isinstance(dyn["problem"], str) else ".dynamic.problem: expected a string"
+    if not _numbers(dyn.get("t_s")) or not _numbers(dyn.get("tip_angle_deg")) or len(dyn["t_s"]) != len(dyn["tip_angle_deg"]):
+        return ".dynamic: expected t_s and tip_angle_deg, arrays of numbers of one length"
+    if not _number(dyn.get("error_deg")):
+        return ".dynamic.error_deg: expected a number or null"
     return None
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
+import stat
 import tomllib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -27,6 +29,10 @@ SCENARIO_DIR = Path(str(resources.files("trhbench.scenarios")))
 # Physical ranges in the tables below keep every input finite through the model (EI ~ E b h^3: a
 # length of 1e120 m or a thickness of 1e-120 m would overflow or vanish); the schema shows them.
 MAX_SAMPLES = 100_000  # recorded samples per case (duration / output_interval)
+# Counts that size every engine's model and the reference's contact solve: ten thousand boxes were accepted.
+MAX_OBSTACLES = 100
+MAX_LOADS = 100
+MAX_SCENARIO_BYTES = 16 << 20  # a scenario of 10^4-knot schedules is ~0.3 MB; 150 MB of keys took 4.5 GB to report
 
 # Defaults are choices inside the seed's Table 1 ranges (TPU: E 1–5 MPa, nu 0.4–0.5,
 # rho 1.1–1.2 g/cm^3); no measured TRH geometry is public. EI = E b h^3 / 12 = 1.08e-3 N*m^2 lies in
@@ -339,11 +345,14 @@ def _checked_loads(loads: list[dict], finger: dict, problems: Problems) -> list[
     return out
 
 
-def _array_of_tables(data: dict, name: str, fields: dict, problems: Problems) -> list[dict]:
-    """The parsed tables of [[name]], those with every field valid (the others are in `problems`)."""
+def _array_of_tables(data: dict, name: str, fields: dict, problems: Problems, most: int) -> list[dict]:
+    """The parsed tables of [[name]] (at most `most`), those with every field valid (the others are in `problems`)."""
     items = data.get(name, [])
     if not isinstance(items, list):
         problems.add(name, items, f"expected an array of tables [[{name}]]")
+        return []
+    if len(items) > most:
+        problems.add(name, REQUIRED, f"{len(items)} tables [[{name}]]: expected at most {most}")
         return []
     parsed = [parse_table(item, fields, f"{name}[{i}]", problems) for i, item in enumerate(items)]
     return [t for t in parsed if None not in t.values()]
@@ -358,8 +367,8 @@ def from_dict(data: dict, source: str = "<memory>") -> Scenario:
             problems.add(key, REQUIRED, f"unknown section; expected one of {', '.join(list(SECTIONS)[1:])}, backends")
     raw = {name: parse_table(data.get(name, {}), SECTIONS[name], name, problems)
            for name in ("finger", "actuator", "environment", "simulation")}
-    obstacles = [Obstacle(**ob) for ob in _array_of_tables(data, "obstacles", OBSTACLE, problems)]
-    loads = _array_of_tables(data, "loads", LOAD, problems)
+    obstacles = [Obstacle(**ob) for ob in _array_of_tables(data, "obstacles", OBSTACLE, problems, MAX_OBSTACLES)]
+    loads = _array_of_tables(data, "loads", LOAD, problems, MAX_LOADS)
     backends = data.get("backends", {})
     if not isinstance(backends, dict) or not all(isinstance(v, dict) for v in backends.values()):
         problems.add("backends", backends, "expected tables [backends.NAME] of engine settings")
@@ -396,19 +405,66 @@ def _check_backend_settings(backends: dict, problems: Problems) -> None:
         registry.check_settings(name, settings, problems)
 
 
+class InputError(ValueError):
+    """An input file that cannot be read as one: not a regular file, or larger than its cap."""
+
+
+def read_bounded(path, max_bytes: int) -> bytes:
+    """The bytes of the regular file at path, at most max_bytes of them.
+
+    InputError (naming the file) for a FIFO, a device (/dev/zero) or a directory, which are never
+    opened for reading (a FIFO would block), and for a file past the cap; OSError as open raises it.
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise InputError(f"{path}: not a regular file ({_file_kind(mode)}); expected a file")
+        chunks, size = [], 0
+        while size <= max_bytes and (chunk := os.read(fd, min(1 << 20, max_bytes + 1 - size))):
+            chunks.append(chunk)
+            size += len(chunk)
+        if size > max_bytes:
+            raise InputError(f"{path}: larger than {_size(max_bytes)}, the most such a file may be")
+        return b"".join(chunks)
+    except MemoryError:
+        raise InputError(f"{path}: too large to read in the memory this process may use") from None
+    finally:
+        os.close(fd)
+
+
+def read_text_bounded(path, max_bytes: int) -> str:
+    """`read_bounded` decoded as UTF-8 (UnicodeDecodeError as decoding raises it)."""
+    return read_bounded(path, max_bytes).decode("utf-8")
+
+
+def _file_kind(mode: int) -> str:
+    kinds = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+             (stat.S_ISDIR, "a directory"), (stat.S_ISSOCK, "a socket"))
+    return next((name for test, name in kinds if test(mode)), "not a plain file")
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**20:g} MiB" if n < 2**30 else f"{n / 2**30:g} GiB"
+
+
 def load(path) -> Scenario:
     """Read and validate a scenario TOML file (path or shipped scenario name)."""
     path = resolve(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_text_bounded(path, MAX_SCENARIO_BYTES))
     except tomllib.TOMLDecodeError as exc:
         raise SpecError([f"{path}: TOML syntax error: {exc}"]) from None
     except RecursionError:
         raise SpecError([f"{path}: TOML nested too deeply to read"]) from None
     except UnicodeDecodeError as exc:
         raise SpecError([f"{path}: not UTF-8 text (byte {exc.start})"]) from None
+    except InputError as exc:
+        raise SpecError([str(exc)]) from None
     except OSError as exc:
         raise SpecError([f"{path}: cannot read: {exc.strerror}"]) from None
+    except (ValueError, MemoryError) as exc:  # an integer of more than 4300 digits; a TOML too big for memory
+        raise SpecError([f"{path}: cannot read: {type(exc).__name__}: {str(exc)[:200]}"]) from None
     return from_dict(data, str(path))
 
 
