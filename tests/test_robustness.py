@@ -219,3 +219,77 @@ def test_memory_limit_option_is_checked(tiny, tmp_path, capsys, value):
     with pytest.raises(SystemExit) as stop:
         cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--memory-limit", value, "--out", str(tmp_path)])
     assert stop.value.code == 2 and "--memory-limit" in capsys.readouterr().err
+
+
+# --- the reference cache -------------------------------------------------------------------------
+
+CORRUPT = {
+    "{}": lambda entry: {}, "[]": lambda entry: [], "null": lambda entry: None, "a string": lambda entry: "168.5",
+    "NaN": lambda entry: "NaN",
+    "a plausible wrong value": lambda entry: {**entry, "reference": {**entry["reference"], "tip_angle_deg": 150.0}},
+    "another spec hash": lambda entry: {**entry, "spec_hash": "0" * 16},
+    "an empty reference": lambda entry: {**entry, "reference": {}},
+    "a reference of strings": lambda entry: {**entry, "reference": {**entry["reference"], "tip_angle_deg": "x"}},
+    "the raw reference of older versions": lambda entry: entry["reference"],
+}
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRHBENCH_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache" / "references"
+
+
+@pytest.fixture(scope="module")
+def cached_entry(tiny, tmp_path_factory):
+    """A valid cache entry of the tiny scenario's references (computed once), and its path's folder."""
+    folder = tmp_path_factory.mktemp("cache")
+    env = dict(os.environ, TRHBENCH_CACHE=str(folder))
+    subprocess.run([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--backend", "analytic",
+                    "--out", str(folder / "run")], env=env, capture_output=True, check=True, timeout=120)
+    path = next((folder / "references").glob("v*.json"))
+    return path, json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("name", list(CORRUPT))
+def test_a_malformed_cache_entry_is_not_read(cached_entry, tmp_path, name):
+    """A cache entry of {}, [] or null gave ok rows with every error metric null and was never
+    recomputed; a plausible wrong value (150 deg for 168.5 deg) silently shifted every error; a
+    string gave `failed: TypeError`; a NaN crashed `bench report`."""
+    path, entry = cached_entry
+    assert runner.read_cached(path, entry["spec_hash"]) == (entry["reference"], None)
+    corrupt = CORRUPT[name](entry)
+    bad = tmp_path / path.name
+    bad.write_text(corrupt if isinstance(corrupt, str) else json.dumps(corrupt))
+    ref, why = runner.read_cached(bad, entry["spec_hash"])
+    assert ref is None and why
+
+
+def test_a_corrupt_cache_entry_is_computed_again_with_a_note(tiny, tmp_path, cache, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out)]) == 0
+    good = json.loads((out / "results.json").read_text())["records"][0]["metrics"]
+    path = next(cache.glob("v*.json"))
+    entry = json.loads(path.read_text())
+    entry["reference"]["tip_angle_deg"] = 150.0
+    path.write_text(json.dumps(entry))
+    capsys.readouterr()
+    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out), "--force"]) == 0
+    assert f"reference cache: {path}: its checksum does not match" in capsys.readouterr().err
+    again = json.loads((out / "results.json").read_text())["records"][0]["metrics"]
+    assert again["tip_angle_error_pct"] == good["tip_angle_error_pct"] is not None
+    assert runner.read_cached(path, entry["spec_hash"])[0]["tip_angle_deg"] != 150.0  # stored again, valid
+
+
+def test_bench_cache_verifies_and_clears(tiny, tmp_path, cache, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out)]) == 0
+    assert cli.main(["cache", "--verify"]) == 0
+    (cache / "v5-0123456789abcdef.json").write_text("{}")
+    (cache / ".v5-0123456789abcdef.json.tmp1").write_text("half")  # an interrupted write
+    capsys.readouterr()
+    assert cli.main(["cache", "--verify"]) == 1
+    captured = capsys.readouterr()
+    assert "v5-0123456789abcdef.json: not a cache entry" in captured.out and "1 valid entry, 1 invalid" in captured.err
+    assert cli.main(["cache", "--clear"]) == 0
+    assert not list(cache.iterdir())

@@ -8,6 +8,7 @@ each with its own timeout and record, which spares small cases the process start
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import math
 import multiprocessing
@@ -370,11 +371,12 @@ def reference_for(scenario: spec.Scenario, timeout_s: float = 600.0, live: Live 
     with _REF_LOCKS_GUARD:
         lock = _REF_LOCKS.setdefault(scenario.spec_hash, threading.Lock())
     with lock:
-        path = cache_dir() / f"v{reference.VERSION}-{scenario.spec_hash}.json"
-        try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            pass
+        path = cache_path(scenario.spec_hash)
+        cached, why = read_cached(path, scenario.spec_hash)
+        if cached is not None:
+            return cached
+        if why:
+            print(f"reference cache: {path}: {why}; computing the reference again", file=sys.stderr)
         static = _reference_part(scenario, "static", timeout_s, live)
         budget = float(os.environ.get("TRHBENCH_DYNAMIC_BUDGET_S", DYNAMIC_BUDGET_S))
         static["dynamic"] = _reference_part(scenario, "dynamic", min(timeout_s, budget), live)
@@ -390,11 +392,62 @@ def _transient(ref: dict) -> bool:
     return any(part.get("transient") for part in (ref, ref["dynamic"]))
 
 
+CACHE_FORMAT = "trhbench reference cache 1"
+MAX_CACHE_BYTES = 64 << 20  # (bytes) a reference is ~0.1 MB; a larger entry is not one the harness wrote
+
+
+def cache_path(spec_hash: str) -> Path:
+    """The cache entry of a scenario's references at the current reference version."""
+    return cache_dir() / f"v{reference.VERSION}-{spec_hash}.json"
+
+
+def _checksum(ref: dict) -> str:
+    from trhbench.results import dumps
+
+    return hashlib.sha256(json.dumps(json.loads(dumps(ref)), sort_keys=True).encode()).hexdigest()
+
+
+def cache_entry(spec_hash: str, ref: dict) -> str:
+    """A cache entry's text (strict JSON): the reference with its spec hash, reference version and sha256."""
+    from trhbench.results import dumps
+
+    return dumps({"format": CACHE_FORMAT, "spec_hash": spec_hash, "reference_version": reference.VERSION,
+                  "sha256": _checksum(ref), "reference": ref})
+
+
+def read_cached(path: Path, spec_hash: str) -> tuple[dict | None, str | None]:
+    """(the reference, None) from a valid cache entry; (None, why) for one that is not (malformed,
+    another spec hash or version, a wrong checksum); (None, None) where there is none."""
+    from trhbench.results import reference_problem
+
+    try:
+        entry = json.loads(spec.read_bounded(path, MAX_CACHE_BYTES), parse_constant=_no_constant)
+    except FileNotFoundError:
+        return None, None
+    except (OSError, ValueError, RecursionError) as exc:
+        return None, f"unreadable ({type(exc).__name__}: {str(exc)[:100]})"
+    if not isinstance(entry, dict) or entry.get("format") != CACHE_FORMAT or not isinstance(entry.get("reference"), dict):
+        return None, f"not a cache entry ({CACHE_FORMAT!r} with a reference object)"
+    ref = entry["reference"]
+    checks = ((entry.get("spec_hash") == spec_hash, f"of spec hash {entry.get('spec_hash')!r}, not {spec_hash}"),
+              (entry.get("reference_version") == reference.VERSION,
+               f"of reference version {entry.get('reference_version')!r}, not {reference.VERSION}"),
+              (entry.get("sha256") == _checksum(ref), "its checksum does not match its reference (edited or corrupt)"),
+              (("problem" in ref or "tip_angle_deg" in ref) and isinstance(ref.get("dynamic"), dict),
+               "a reference without its static and dynamic parts"))
+    why = next((message for ok, message in checks if not ok), None) or reference_problem(ref)
+    return (None, f"reference{why}" if why.startswith(".") else why) if why else (ref, None)
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} in a cache entry (the harness writes strict JSON)")
+
+
 def _store(path: Path, ref: dict) -> None:
     from trhbench.results import atomic_write
 
     try:
-        atomic_write(path, json.dumps(ref))
+        atomic_write(path, cache_entry(path.stem.split("-", 1)[1], ref))
     except OSError:  # a read-only home only costs a recomputation next time
         pass
 
