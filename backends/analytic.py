@@ -15,7 +15,7 @@ from trhbench import units
 class QuasiStaticElastica(Backend):
     """Planar elastica (solve_bvp) at each output time, continued along the load path; no inertia."""
 
-    settings_schema = {"points": Integer(41, "centreline points reported", ge=3)}
+    settings_schema = {"points": Integer(41, "centreline points reported", ge=3, le=10000)}
     quasi_static = True
     models_buoyancy = models_obstacles = reports_contact_force = True
     models_friction = True  # Coulomb contact on box faces (trhbench.contact), through model.QuasiStatic
@@ -70,7 +70,7 @@ class ConstantCurvatureLagrangian(Backend):
     """The seed's Lagrangian model: one curvature coordinate, added mass, buoyancy, drag (DOP853)."""
 
     settings_schema = {
-        "points": Integer(41, "centreline points reported", ge=3),
+        "points": Integer(41, "centreline points reported", ge=3, le=10000),
         "rtol": Quantity(1e-8, "relative tolerance of solve_ivp", units.NONE, gt=0, lt=1),
     }
     quick_settings = {"rtol": 1e-6}

@@ -38,20 +38,20 @@ class CalculixSolid(Backend):
     reports_contact_force = True
     settings_schema = {
         "element": Choice("C3D8I", "hex element: C3D8I (incompatible modes) or C3D20R", abaqus.ELEMENTS),
-        "elements_length": Integer(40, "elements along the length", ge=2),
-        "elements_width": Integer(2, "elements across the width", ge=1),
-        "elements_thickness": Integer(4, "elements through the thickness", ge=1),
+        "elements_length": Integer(40, "elements along the length", ge=2, le=500),
+        "elements_width": Integer(2, "elements across the width", ge=1, le=20),
+        "elements_thickness": Integer(4, "elements through the thickness", ge=1, le=40),
         "material": Choice("linear", "linear elastic (St Venant-Kirchhoff under NLGEOM) or "
                            "compressible neo-Hookean, both from E and nu", abaqus.MATERIALS),
-        "solve_times": Integer(5, "evenly spaced static solves over the duration (plus schedule knots)", ge=1),
+        "solve_times": Integer(5, "evenly spaced static solves over the duration (plus schedule knots)", ge=1, le=1000),
         "theta_tolerance": Quantity(1e-3, "the secant on the tip rotation stops when L |M_fem - M_act| "
                                     "/ EI is below this [rad]", units.NONE, gt=0),
-        "max_iterations": Integer(10, "most ccx runs of the secant on the tip rotation", ge=1),
+        "max_iterations": Integer(10, "most ccx runs of the secant on the tip rotation", ge=1, le=100),
         "contact_stiffness": Quantity(20.0, "contact penalty slope as a multiple of E / element size",
                                       units.NONE, gt=0),
         "initial_increment": Quantity(0.25, "first increment as a fraction of each step", units.NONE,
                                       gt=0, le=1),
-        "threads": Integer(1, "OMP_NUM_THREADS of ccx", ge=1),
+        "threads": Integer(1, "OMP_NUM_THREADS of ccx", ge=1, le=256),
         "timeout": Quantity(600.0, "wall-clock limit of one ccx run", units.TIME, gt=0),
     }
     quick_settings = {"elements_length": 20, "elements_thickness": 4, "solve_times": 2}  # 2 through h lost the frictional grasp's secant

@@ -54,9 +54,9 @@ class DrakeFem(Backend):
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 15 s a case at the defaults)
     settings_schema = {
         "elements_length": Integer(40, "hexahedra along the length (6 tets each); see docs/backends/drake.md "
-                                   "for the locking this costs", ge=1),
-        "elements_width": Integer(1, "hexahedra across the width", ge=1),
-        "elements_thickness": Integer(4, "hexahedra through the thickness (the locking is mostly here)", ge=1),
+                                   "for the locking this costs", ge=1, le=500),
+        "elements_width": Integer(1, "hexahedra across the width", ge=1, le=20),
+        "elements_thickness": Integer(4, "hexahedra through the thickness (the locking is mostly here)", ge=1, le=40),
         "material": Choice("linear_corotated", "Drake's constitutive model", tuple(MATERIALS)),
         "dt": Quantity(5e-3, "time step of the implicit FEM/SAP step; the settled tip angle grows with dt "
                        "(+1.4 % at 5 ms, +4 % at 10 ms over 1 ms, docs/backends/drake.md)", units.TIME, gt=0),

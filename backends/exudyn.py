@@ -55,7 +55,7 @@ class ExudynBeam(Backend):
         "element": Choice("ancf", "ancf: ObjectANCFCable2D (Euler–Bernoulli, cubic, like the elastica "
                           "reference); beam2d: ObjectBeamGeometricallyExact2D (linear, with the strip's "
                           "shear compliance 5/6 G A)", ("ancf", "beam2d")),
-        "n_elements": Integer(16, "beam elements along the finger", ge=2),
+        "n_elements": Integer(16, "beam elements along the finger", ge=2, le=2000),
         "solver": Choice("dynamic", "dynamic: generalised-alpha time integration; static: SolveStatic "
                          "at the load of each output time (no inertia, drag or friction)",
                          ("static", "dynamic")),

@@ -46,11 +46,11 @@ class GenesisFem(Backend):
                "reports_contact_force": CONTACT_FORCE_WHY}
     validation_subset = 5  # bench validate: the first 5 cases of each family (10-40 s a case at the defaults)
     settings_schema = {
-        "elements_length": Integer(10, "hexahedra along the length (6 tets each)", ge=1),
-        "elements_width": Integer(1, "hexahedra across the width", ge=1),
+        "elements_length": Integer(10, "hexahedra along the length (6 tets each)", ge=1, le=500),
+        "elements_width": Integer(1, "hexahedra across the width", ge=1, le=20),
         "elements_thickness": Integer(1, "hexahedra through the thickness; linear tets lock in bending, and "
                                       "the explicit step shrinks with the layer: 2 costs 2x (docs/backends/genesis.md)",
-                                      ge=1),
+                                      ge=1, le=40),
         "material": Choice("stable_neohookean", "Genesis's constitutive model (its explicit solver has no "
                            "linear_corotated)", ("stable_neohookean", "linear")),
         "contact_softness": Quantity(1e-5, "Genesis's coupling length of the rigid boxes (coup_softness): the "

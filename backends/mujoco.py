@@ -164,7 +164,7 @@ class MujocoRod(_Mujoco):
         "frictional_support": "held Coulomb friction creeps toward the frictionless state (soft contacts): force p90 29 % on seed 1 (issue 29)",
     }
     settings_schema = {
-        "n_elements": Integer(16, "free edges along the finger (capped where spacing <= thickness)", ge=2),
+        "n_elements": Integer(16, "free edges along the finger (capped where spacing <= thickness)", ge=2, le=2000),
         "dt": Quantity(2e-3, "time step", units.TIME, gt=0),
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "damping_gain": Quantity(ROD_DAMPING_GAIN, "flex damping = c/EI / gain; the measured gain makes the "
@@ -356,7 +356,7 @@ class MujocoChain(_Mujoco):
     """
 
     settings_schema = {
-        "n_links": Integer(10, "hinge joints (links) along the finger", ge=2),
+        "n_links": Integer(10, "hinge joints (links) along the finger", ge=2, le=2000),
         "dt": Quantity(1e-3, "time step", units.TIME, gt=0),
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "integrator": Choice("implicitfast", "integrator (joint damping is implicit in both)",

@@ -241,9 +241,9 @@ class PybulletChain(Backend):
     }
     settings_schema = {
         "links": Integer(20, "number of elastic joints n (links of length L / n); 20 keeps the shipped "
-                         "scenarios within 0.2 % in tip angle (docs/backends/pybullet.md)", ge=2),
+                         "scenarios within 0.2 % in tip angle (docs/backends/pybullet.md)", ge=2, le=2000),
         "dt": Quantity(1e-3, "time step; contact needs dt <= 2e-3 s at 10 links, 5e-4 s at 80", units.TIME, gt=0),
-        "solver_iterations": Integer(50, "Bullet constraint-solver iterations per step", ge=1),
+        "solver_iterations": Integer(50, "Bullet constraint-solver iterations per step", ge=1, le=10000),
         "inertia_refresh": Quantity(0.01, "change of the joint angles (2-norm) after which the implicit step's "
                                     "mass matrix is recomputed [rad] (0: every step)", units.NONE, ge=0),
     }
@@ -582,9 +582,9 @@ class PybulletFem(Backend):
                "alone would be reduced gravity" for name in ("models_drag", "models_added_mass")}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 12 s a case at the defaults)
     settings_schema = {
-        "elements_length": Integer(20, "hexahedra along the length (6 tets each)", ge=1),
-        "elements_width": Integer(1, "hexahedra across the width", ge=1),
-        "elements_thickness": Integer(2, "hexahedra through the thickness", ge=1),
+        "elements_length": Integer(20, "hexahedra along the length (6 tets each)", ge=1, le=500),
+        "elements_width": Integer(1, "hexahedra across the width", ge=1, le=20),
+        "elements_thickness": Integer(2, "hexahedra through the thickness", ge=1, le=40),
         "cfl": Quantity(0.5, "time step as a multiple of h_min / c_p, the smallest element edge over the "
                         "P-wave speed (the cap's anchors diverged at 1.0 and 1.5 on 10x1x1)", units.NONE, gt=0),
         "cap_mass": Quantity(0.25, "mass of the rigid tip cap as a fraction of the finger's (tip inertia only: "

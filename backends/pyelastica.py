@@ -63,7 +63,7 @@ class PyElasticaRod(Backend):
         "frictional_support": "Coulomb friction regularised below slip_velocity, so a held edge creeps: force p90 29 % on seed 1 (issue 29)",
     }
     settings_schema = {
-        "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4),
+        "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4, le=2000),
         "dt": Quantity(None, "time step of PositionVerlet; default cfl times the explicit limit", units.TIME, gt=0),
         "cfl": Quantity(0.5, "time step as a fraction of min(dl / sqrt(E / rho), 2 / omega of an element's rotation–shear mode)",
                         units.NONE, gt=0),

@@ -402,9 +402,9 @@ class PymunkChain(Backend):
         "frictional_tip": {"tip_angle_error_pct": 1, "contact_force_error_pct": 5},
     }
     settings_schema = {
-        "n_links": Integer(20, "joints (= moving links) along the finger", ge=2),
+        "n_links": Integer(20, "joints (= moving links) along the finger", ge=2, le=2000),
         "dt": Quantity(2e-3, "time step", units.TIME, gt=0),
-        "iterations": Integer(10, "Chipmunk solver iterations per step", ge=1),
+        "iterations": Integer(10, "Chipmunk solver iterations per step", ge=1, le=10000),
         "length_unit": Quantity(1e-3, "one pymunk length unit", units.LENGTH, gt=0),
         "mass_unit": Quantity(1e-3, "one pymunk mass unit", units.MASS, gt=0),
         "time_unit": Quantity(1e-3, "one pymunk time unit", units.TIME, gt=0),

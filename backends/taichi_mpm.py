@@ -60,7 +60,7 @@ class TaichiMpm(Backend):
     why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 30 s a case at the defaults)
     settings_schema = {
-        "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2),
+        "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2, le=64),
         "particles_per_cell": Integer(3, "particles per cell along each axis", ge=1, le=4),
         "cfl": Quantity(0.5, "time step as a fraction of dx / c_p (c_p the plane-stress P-wave speed)",
                         units.NONE, gt=0, le=1),

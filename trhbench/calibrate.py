@@ -98,9 +98,11 @@ def load_raw(scenario) -> tuple[dict, str]:
     """(raw TOML dict, source path) of a shipped scenario name or a scenario file."""
     path = spec.resolve(scenario)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise CalibrationError(f"{path}: {exc}") from None
+        return tomllib.loads(spec.read_text_bounded(path, spec.MAX_SCENARIO_BYTES)), str(path)
+    except spec.InputError as exc:
+        raise CalibrationError(str(exc)) from None
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError: TOML syntax, UTF-8, a 5000-digit integer
+        raise CalibrationError(f"{path}: {type(exc).__name__}: {str(exc)[:200]}") from None
 
 
 def with_values(data: dict, names: list[str], values) -> dict:
@@ -223,7 +225,7 @@ class Evaluator:
     def __init__(self, problem: Problem, progress=None):
         self.p, self.progress = problem, progress
         self.names = [q.name for q in problem.parameters]
-        self.cache = _read_cache(problem.cache_path)
+        self.cache = read_evaluations(problem.cache_path, len(problem.target.t_s))
         self.simulations, self.reused = 0, 0
 
     def series(self, values_list) -> list[dict]:
@@ -301,13 +303,44 @@ def _key(values) -> str:
     return json.dumps([float(f"{v:.12g}") for v in values])
 
 
-def _read_cache(path: Path | None) -> dict:
+MAX_EVALUATIONS_BYTES = 256 << 20  # (bytes) 40 evaluations of 10^4 samples are ~10 MB
+
+
+def read_evaluations(path: Path | None, samples: int | None = None) -> dict:
+    """The evaluations cache at path ({} if there is none): parameter key -> {tip_angle_deg,
+    contact_force_n, ...} with `samples` values each (when given). CalibrationError naming the file
+    and the entry for anything a fit could not have written."""
     if path is None or not Path(path).exists():
         return {}
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}  # an unreadable cache only costs re-running its simulations
+        cache = json.loads(spec.read_bounded(path, MAX_EVALUATIONS_BYTES))
+    except (OSError, ValueError, RecursionError) as exc:
+        raise CalibrationError(f"{path}: unreadable: {str(exc)[:200]}") from None
+    if not isinstance(cache, dict):
+        raise CalibrationError(f"{path}: expected a JSON object of evaluations, got {type(cache).__name__}")
+    for key, entry in cache.items():
+        problem = _evaluation_problem(key, entry, samples)
+        if problem:
+            raise CalibrationError(f"{path}: evaluation {key[:60]}: {problem}; remove the file to start the fit afresh")
+    return cache
+
+
+def _evaluation_problem(key: str, entry, samples: int | None) -> str | None:
+    try:
+        values = json.loads(key)
+    except ValueError:
+        values = None
+    if not isinstance(values, list) or not all(isinstance(v, (int, float)) for v in values):
+        return "its key is not a list of parameter values"
+    if not isinstance(entry, dict):
+        return "expected a JSON object"
+    for name in ("tip_angle_deg", "contact_force_n"):
+        series = entry.get(name)
+        if not isinstance(series, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in series):
+            return f"{name}: expected an array of numbers"
+        if samples is not None and len(series) != samples:
+            return f"{name}: {len(series)} values, expected {samples} (one per target time)"
+    return None
 
 
 def _write_cache(path: Path | None, cache: dict) -> None:

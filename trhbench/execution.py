@@ -215,14 +215,27 @@ def case_keys(cases: list[Case]) -> list[str]:
     return out
 
 
+# Failures that say nothing of the case: its process was killed from outside (`kill`, the kernel's
+# out-of-memory killer, a lost Dask worker). Resume runs such a case again.
+KILLED_FROM_OUTSIDE = tuple(f"worker process died (signal {name}" for name in ("SIGKILL", "SIGTERM", "SIGINT", "SIGHUP")) \
+    + ("dask task failed", "batch runner failed")
+
+
+def reusable(record: dict) -> bool:
+    """Whether resume keeps a finished record: not `skipped` (the engine may have been installed
+    since) and not killed from outside (KILLED_FROM_OUTSIDE)."""
+    killed = record.get("status") == "failed" and str(record.get("message", "")).startswith(KILLED_FROM_OUTSIDE)
+    return record.get("status") != "skipped" and not killed
+
+
 def match_previous(cases: list[Case], previous: list[dict]) -> list[dict | None]:
     """For each case, a finished record of the same spec, backend and resolved settings, or None.
 
-    A `skipped` record is not reused: the engine may have been installed since.
+    Records that are not `reusable` (skipped, killed from outside) are run again.
     """
     pool: dict[str, list[dict]] = {}
     for record in previous:
-        if record.get("status") != "skipped" and record.get("spec_hash"):
+        if reusable(record) and record.get("spec_hash"):
             pool.setdefault(record_key(record), []).append(record)
     return [pool[key].pop() if pool.get(key) else None for key in case_keys(cases)]
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import math
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from trhbench import spec
 
 TOOLS = ("abaqus", "sofa", "solidworks", "other")
 REQUIRED = ("pressure_pa", "tip_angle_deg", "contact_force_n")
+MAX_CSV_BYTES = 256 << 20  # (bytes) 10^6 load points with centrelines; past it a reader needs gigabytes
 NOTE = ("imported: computed outside trhbench, not re-run; the harness scores it like any backend but "
         "cannot check its settings or convergence")
 
@@ -37,10 +39,14 @@ def import_results(csv_path, tool: str, scenario_name: str, run_dir=None) -> lis
     if tool not in TOOLS:
         raise CsvFormatError(f"tool = {tool!r}: expected one of {', '.join(TOOLS)}")
     path = Path(csv_path)
-    rows = _read_rows(path)
+    try:
+        data = spec.read_bounded(path, MAX_CSV_BYTES)
+    except spec.InputError as exc:
+        raise CsvFormatError(str(exc)) from None
+    rows = _read_rows(path, data)
     scenario = spec.load(spec.resolve(scenario_name))
     series = _series(rows, scenario, path)
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = hashlib.sha256(data).hexdigest()
     return [{
         "scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source,
         "backend": f"external:{tool}", "quick": False, "frames": None,
@@ -52,18 +58,20 @@ def import_results(csv_path, tool: str, scenario_name: str, run_dir=None) -> lis
     }]
 
 
-def _read_rows(path: Path) -> list[dict]:
+def _read_rows(path: Path, data: bytes) -> list[dict]:
     try:
-        with path.open(newline="", encoding="utf-8") as handle:
-            reader = csv.DictReader(line for line in handle if not line.lstrip().startswith("#"))
-            missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
-            if missing:
-                raise CsvFormatError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(REQUIRED)}")
-            rows = list(reader)
+        lines = io.StringIO(data.decode("utf-8"), newline="")
+        reader = csv.DictReader(line for line in lines if not line.lstrip().startswith("#"))
+        missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
+        if missing:
+            raise CsvFormatError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(REQUIRED)}")
+        rows = list(reader)
     except UnicodeDecodeError as exc:
         raise CsvFormatError(f"{path}: not UTF-8 text (byte {exc.start}); save the CSV as UTF-8") from None
     except csv.Error as exc:
         raise CsvFormatError(f"{path}: not a readable CSV: {exc}") from None
+    except MemoryError:
+        raise CsvFormatError(f"{path}: too large to read in the memory this process may use") from None
     if not rows:
         raise CsvFormatError(f"{path}: no data rows")
     return rows

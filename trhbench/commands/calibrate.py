@@ -5,11 +5,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from trhbench import calibrate, results, spec, units
+from trhbench import calibrate, execution, results, spec, units
 from trhbench.backends import registry
 from trhbench.commands.common import UsageError, check_timeout, command_line, parse_overrides, parse_value
 
 EVALUATIONS = "evaluations.json"  # every simulated parameter vector, so that --resume re-runs none
+FIT_FILES = ("calibration.json", EVALUATIONS, "fit.png")  # what a fit leaves in its directory
+DEFAULT_OUT = "runs/calibrate"  # scratch, as runs/latest is for `bench run`: replaced each fit
 
 
 def add_parser(sub) -> None:
@@ -30,8 +32,10 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1,
                    help="simulations at once in isolated processes (default 1: in this process, fastest for cheap engines)")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="per-simulation timeout with --workers > 1")
-    p.add_argument("--out", default="runs/calibrate", metavar="DIR", help="output directory (default runs/calibrate)")
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+                   help="output directory (default runs/calibrate, replaced each fit; another DIR holding a fit needs --force)")
     p.add_argument("--resume", metavar="DIR", help="continue a fit in DIR, re-using its simulations")
+    p.add_argument("--force", action="store_true", help="replace an earlier fit in --out DIR")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -64,6 +68,7 @@ def problem_from(args) -> calibrate.Problem:
     out = Path(args.resume or args.out)
     if args.resume and not (out / EVALUATIONS).exists():
         raise UsageError(f"--resume {out}: no {EVALUATIONS} there")
+    claim(out, args)
     return calibrate.Problem(
         data, source, args.backend, params, calibrate.load_target(args.target, source, args.target_backend),
         settings=parse_overrides(args.set).get(args.backend, {}), quick=args.quick, use_force=args.use_force,
@@ -71,13 +76,27 @@ def problem_from(args) -> calibrate.Problem:
         cache_path=out / EVALUATIONS)
 
 
+def claim(out: Path, args) -> None:
+    """Own the fit directory (locked); a new fit refuses one that holds an earlier fit unless --force
+    (or it is the default scratch directory), and then removes that fit's evaluations."""
+    if args.resume and args.force:
+        raise UsageError("--resume keeps the earlier fit's simulations; --force replaces them: give one of them")
+    execution.lock_run_dir(out, "--resume" if args.resume else "--out")
+    if args.resume:
+        return
+    found = [name for name in FIT_FILES if (out / name).exists()]
+    scratch = out.resolve() == Path(DEFAULT_OUT).resolve()
+    if found and not (args.force or scratch):
+        raise UsageError(f"--out {out}: holds an earlier fit ({', '.join(found)}); use --resume {out} to continue it, "
+                         "--force to replace it, or another directory")
+    if (out / EVALUATIONS).exists():
+        (out / EVALUATIONS).unlink()  # a new fit: the old one's simulations are of another problem
+
+
 def main(args) -> int:
     try:
         problem = problem_from(args)
         out = problem.cache_path.parent
-        out.mkdir(parents=True, exist_ok=True)
-        if not args.resume and problem.cache_path.exists():
-            problem.cache_path.unlink()  # a new fit: the old one's simulations are of another problem
         progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
         result = calibrate.calibrate(problem, progress)
     except (UsageError, calibrate.CalibrationError, spec.SpecError, ValueError, OSError) as exc:

@@ -77,7 +77,7 @@ def parse_overrides(items: list[str]) -> dict:
     out: dict = {}
     for item in items:
         name, key, value = split_assignment(item, "--set")
-        out.setdefault(name, {})[key] = parse_value(value)
+        out.setdefault(name, {})[key] = parse_value(value, f"--set {name}.{key}")
     return out
 
 
@@ -90,14 +90,14 @@ def split_assignment(item: str, option: str) -> tuple[str, str, str]:
     return name, key, value
 
 
-def parse_value(value: str):
+def parse_value(value: str, option: str = "value"):
     """A TOML value, or the text itself (a bare word or quantity string, e.g. 2 ms)."""
     try:
         return tomllib.loads(f"v = {value}")["v"]
     except (tomllib.TOMLDecodeError, RecursionError):
         return value.strip()
     except ValueError as exc:  # an integer of more than 4300 digits
-        raise UsageError(f"{value[:40]}...: {exc}") from None
+        raise UsageError(f"{option}: {exc}") from None
 
 
 MAX_TIMEOUT_S = 1e6  # (seconds, 11.6 days) past this the clocks that enforce a timeout overflow (1e300 did)

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from trhbench import metrics, results, spec
-from trhbench.execution import check_writable, references_for
+from trhbench.execution import check_writable, lock_run_dir, references_for
 from trhbench.model import Actuation
 
 
@@ -49,6 +49,7 @@ def main(args) -> int:
         scenario = spec.load(spec.resolve(args.scenario))
         records = importer.import_results(args.file, args.tool, args.scenario, args.into)
         run_dir = Path(args.into)
+        lock_run_dir(run_dir, "--into")  # before reading results.json: a run may be writing it
         doc = _run_doc(run_dir)
     except (spec.SpecError, importer.CsvFormatError, OSError, ValueError) as exc:
         print(_one_line(exc), file=sys.stderr)

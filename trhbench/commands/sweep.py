@@ -54,9 +54,12 @@ def parse_grid(items: list[str]) -> dict[str, dict[str, list]]:
     out: dict = {}
     for item in items:
         name, key, text = split_assignment(item, "--grid")
-        values = parse_value(text) if text.strip().startswith("[") else [parse_value(v) for v in text.split(",")]
+        option = f"--grid {name}.{key}"
+        values = parse_value(text, option) if text.strip().startswith("[") else [parse_value(v, option) for v in text.split(",")]
         if not isinstance(values, list) or not values:
             raise UsageError(f"--grid {item!r}: expected a comma-separated list of values")
+        if key in out.get(name, {}):
+            raise UsageError(f"--grid {name}.{key} given twice; give all its values in one --grid {name}.{key}=V1,V2,...")
         out.setdefault(name, {})[key] = values
     return out
 
@@ -65,11 +68,15 @@ def read_file(path: str) -> dict:
     """The options of a sweep TOML file, scenario paths made relative to the file."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(spec.read_text_bounded(path, spec.MAX_SCENARIO_BYTES))
+    except spec.InputError as exc:
+        raise UsageError(str(exc)) from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise UsageError(f"{path}: {exc}") from None
     except RecursionError:
         raise UsageError(f"{path}: nested too deeply to read") from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise UsageError(f"{path}: {str(exc)[:200]}") from None
     unknown = set(data) - FILE_KEYS
     if unknown:
         raise UsageError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; expected {', '.join(sorted(FILE_KEYS))}")
@@ -111,7 +118,7 @@ def plan_from(args) -> sweep.Plan:
     resume = getattr(args, "resume", None)
     grid_items = getattr(args, "grid", [])
     if resume and not args.sweep and not grid_items and (Path(resume) / PLAN_FILE).exists():
-        return sweep.Plan(**json.loads((Path(resume) / PLAN_FILE).read_text(encoding="utf-8")))
+        return _saved_plan(Path(resume) / PLAN_FILE)
     data = read_file(args.sweep) if args.sweep else {}
     grid = {b: dict(v) for b, v in data.get("grid", {}).items()}
     for name, keys in parse_grid(grid_items).items():
@@ -133,6 +140,14 @@ def plan_from(args) -> sweep.Plan:
         timeout_s=_timeout(args.timeout, data.get("timeout")),
         target_error_pct=_target(getattr(args, "target_error", None) or data.get("target_error")),
         metric=getattr(args, "metric", None) or data.get("metric", "tip_angle"))
+
+
+def _saved_plan(path: Path) -> sweep.Plan:
+    """The plan a sweep saved in its directory (UsageError naming the file if it is not one)."""
+    try:
+        return sweep.Plan(**json.loads(spec.read_text_bounded(path, spec.MAX_SCENARIO_BYTES)))
+    except (OSError, ValueError, TypeError, RecursionError) as exc:
+        raise UsageError(f"{path}: not a sweep plan: {str(exc)[:200]}") from None
 
 
 def _timeout(option, in_file) -> float:
@@ -161,6 +176,8 @@ def check(plan: sweep.Plan) -> tuple[list[spec.Scenario], list]:
         raise UsageError(f"unknown backend {', '.join(unknown)}; expected one of {', '.join(registry.BACKENDS)}")
     if plan.metric not in sweep.METRICS:
         raise UsageError(f"metric {plan.metric!r}: expected one of {', '.join(sweep.METRICS)}")
+    for name, key in plan.resolution.items():
+        check_resolution(name, key)
     scenarios = {p: spec.load(p) for p in plan.scenarios}
     problems, seen, cases = [], set(), []
     for case in plan.cases():
@@ -175,6 +192,19 @@ def check(plan: sweep.Plan) -> tuple[list[spec.Scenario], list]:
     if problems:
         raise UsageError("invalid settings:\n  " + "\n  ".join(dict.fromkeys(problems)))
     return list(scenarios.values()), cases
+
+
+def check_resolution(name: str, key: str) -> None:
+    """A resolution names a setting the backend has (UsageError otherwise; not checked where the
+    backend module does not import, whose cases become failed rows)."""
+    if name not in registry.BACKENDS:
+        raise UsageError(f"--resolution {name}.{key}: expected BACKEND.KEY with BACKEND one of {', '.join(registry.BACKENDS)}")
+    try:
+        schema = registry.load_class(name).settings_schema
+    except Exception:  # a backend module that does not import: its cases say why
+        return
+    if key not in schema:
+        raise UsageError(f"--resolution {name}.{key}: {name} has no setting {key!r}; expected one of {', '.join(schema)}")
 
 
 def _setting_problem(case, scenario) -> str | None:
