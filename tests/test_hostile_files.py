@@ -82,15 +82,20 @@ def hostile_records(doc) -> dict:
     return doc
 
 
-@pytest.mark.parametrize("name", ["records", *REFERENCE_MUTATIONS])
-def test_report_view_and_compare_take_any_readable_file(run, tmp_path, capsys, name):
+# each group's mutations go to the references of the two scenarios, in turn
+REFERENCE_GROUPS = [["null reference tip angle", "huge reference"], ["no dynamic reference", "huge dynamic reference"],
+                    ["no reference at all", "null reference tip angle"], ["huge reference", "no reference at all"]]
+
+
+@pytest.mark.parametrize("group", ["records", *range(len(REFERENCE_GROUPS))])
+def test_report_view_and_compare_take_any_readable_file(run, tmp_path, capsys, group):
     """wall_s of 1e308 or inf ("Axis limits cannot be NaN or Inf"), a null reference tip angle (which
     the harness writes for a NaN reference) and the like crashed `report`, `view` and `compare`."""
     doc = doc_of(run)
-    if name == "records":
+    if group == "records":
         hostile_records(doc)
     else:
-        for ref in doc["references"].values():
+        for ref, name in zip(doc["references"].values(), REFERENCE_GROUPS[group]):
             REFERENCE_MUTATIONS[name](ref)
     folder = written(tmp_path, doc)
     results.read(folder)  # the reader accepts it

@@ -192,26 +192,27 @@ def test_a_case_killed_from_outside_is_run_again_on_resume(tiny, tmp_path, capsy
 
 # --- calibrate ----------------------------------------------------------------------------------
 
-CALIBRATE = ["calibrate", "fold_inflation", "--backend", "analytic", "--param", "finger.youngs_modulus=2e6:4e6",
-             "--max-evals", "2", "--quiet"]
+CALIBRATE = ["calibrate", "--backend", "analytic", "--param", "finger.youngs_modulus=2e6:4e6", "--max-evals", "2",
+             "--quiet"]
 
 
-def test_calibrate_refuses_to_replace_an_earlier_fit(tmp_path, capsys):
+def test_calibrate_refuses_to_replace_an_earlier_fit(tiny, tmp_path, capsys):
     """`bench calibrate --out DIR` silently replaced an earlier fit."""
     out = tmp_path / "fit"
-    assert cli.main([*CALIBRATE, "--out", str(out)]) == 0
-    fitted = (out / "calibration.json").read_text()
-    capsys.readouterr()
-    line = run_fails([*CALIBRATE, "--out", str(out)], capsys)
-    assert "holds an earlier fit" in line and "--force" in line and (out / "calibration.json").read_text() == fitted
-    assert cli.main([*CALIBRATE, "--out", str(out), "--force"]) == 0
+    out.mkdir()
+    (out / "calibration.json").write_text('{"an": "earlier fit"}')
+    line = run_fails([*CALIBRATE, tiny, "--out", str(out)], capsys)
+    assert "holds an earlier fit" in line and "--force" in line
+    assert (out / "calibration.json").read_text() == '{"an": "earlier fit"}'
+    assert cli.main([*CALIBRATE, tiny, "--out", str(out), "--force"]) == 0
+    assert "earlier fit" not in (out / "calibration.json").read_text()
 
 
 @pytest.mark.parametrize("text", ["[]", "{\"[1]\": 3}", "{\"x\": {}}", "nonsense"])
-def test_calibrate_resume_with_malformed_evaluations_is_one_line(tmp_path, capsys, text):
+def test_calibrate_resume_with_malformed_evaluations_is_one_line(tiny, tmp_path, capsys, text):
     """`--resume` with a malformed evaluations.json gave a TypeError."""
     out = tmp_path / "fit"
     out.mkdir()
     (out / "evaluations.json").write_text(text)
-    line = run_fails([*CALIBRATE, "--resume", str(out)], capsys)
+    line = run_fails([*CALIBRATE, tiny, "--resume", str(out)], capsys)
     assert line.startswith(str(out / "evaluations.json"))

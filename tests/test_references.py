@@ -44,6 +44,6 @@ def test_computed_references_are_cached_by_spec_hash(tmp_path):
     doc = run(tmp_path, SHORT.format(id="cached-v1"), "straight")
     (record,) = doc["records"]
     (path,) = (Path(os.environ["TRHBENCH_CACHE"]) / "references").glob(f"*{record['spec_hash']}.json")
-    cached = json.loads(path.read_text())
+    cached = json.loads(path.read_text())["reference"]
     assert cached["dynamic"]["tip_angle_deg"] == next(iter(doc["references"].values()))["dynamic"]["tip_angle_deg"]
     assert record["metrics"]["traj_rms_error_pct"] is not None

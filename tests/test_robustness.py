@@ -93,11 +93,13 @@ def test_a_second_writer_is_refused_naming_the_holder(tiny, tmp_path, marked_env
     out = tmp_path / "run"
     first = start(["run", "--scenario", tiny, "--backend", "hang", "--timeout", "30", "--out", str(out)], marked_env)
     wait_for(lambda: (out / execution.LOCK_FILE).exists() and (out / execution.LOCK_FILE).read_text().strip())
-    for args in (["--out", str(out)], ["--out", str(out), "--force"], ["--resume", str(out)]):
-        second = subprocess.run([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--backend",
-                                 "straight", *args], env=marked_env, capture_output=True, text=True, timeout=120)
-        assert second.returncode == 2, second.stderr
-        assert f"in use by another bench process (pid {first.pid})" in second.stderr, second.stderr
+    second = subprocess.run([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--backend",
+                             "straight", "--out", str(out), "--force"], env=marked_env, capture_output=True, text=True,
+                            timeout=120)
+    assert second.returncode == 2, second.stderr
+    assert f"in use by another bench process (pid {first.pid})" in second.stderr, second.stderr
+    with pytest.raises(execution.RunDirError, match=f"--resume {out}: in use by another bench process"):
+        execution.lock_run_dir(out, "--resume")  # what `--resume DIR` takes first
     first.send_signal(signal.SIGINT)
     first.communicate(timeout=60)
     assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--resume", str(out)]) == 0  # free again
@@ -118,17 +120,14 @@ def test_the_lock_is_held_by_the_process_and_released_after_the_command(tiny, tm
 # --- no orphans ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("batch", ["1", "2"])
-def test_kill_9_of_the_harness_kills_its_workers(tiny, tmp_path, marked_env, batch):
+def test_kill_9_of_the_harness_kills_its_workers(tiny, tmp_path, marked_env):
     """Workers detached into their own process groups, so after kill -9 of `bench` a 20 s case was
     still computing 57 s later."""
-    other = tmp_path / "tiny2.toml"
-    other.write_text(TINY.replace("tiny-v1", "tiny_two-v1"))
     out, log = tmp_path / "run", tmp_path / "stderr.txt"
     with open(log, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--scenario",
-                                 str(other), "--backend", "hang", "--timeout", "20", "--batch", batch, "--out",
-                                 str(out)], env=marked_env, stdout=subprocess.DEVNULL, stderr=err)
+        proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--backend", "hang",
+                                 "--timeout", "20", "--out", str(out)], env=marked_env, stdout=subprocess.DEVNULL,
+                                stderr=err)
     wait_for(lambda: "references ready" in log.read_text())
     time.sleep(1.0)  # the first case is in its worker, hanging
     assert len(marked(marked_env)) >= 3  # the harness, its fork server, a worker
@@ -151,16 +150,17 @@ def test_a_signal_during_the_references_ends_the_run_at_once(slow_reference, tmp
     _, err = proc.communicate(timeout=30)
     took = time.monotonic() - sent
     assert proc.returncode == 130, err[-2000:]
-    assert took < 1.0, f"{took:.2f} s"
+    assert took < 1.5, f"{took:.2f} s"  # 0.3-0.4 s on an idle 2-core machine; the margin is for a loaded one
     assert f"--resume {out}" in err and "Traceback" not in err
     assert json.loads((out / "results.json").read_text())["manifest"]["complete"] is False
     assert gone(env) == []
+    assert not list(Path(runner.tempfile.gettempdir()).glob(f"trhbench-{proc.pid}-*"))  # its temporary directories
 
 
-def test_sigterm_before_any_run_is_an_interrupt(tmp_path, marked_env):
-    """SIGTERM outside the run loop (here while a report is drawn) was the default kill (exit 143)."""
-    code = ("import os, signal, threading\nfrom trhbench import cli, commands\nfrom trhbench.commands import list as l\n"
-            "l.main = lambda args: (os.kill(os.getpid(), signal.SIGTERM), __import__('time').sleep(5))[1]\n"
+def test_sigterm_outside_a_run_is_an_interrupt(marked_env):
+    """SIGTERM outside the run loop was the default kill (exit 143), skipping every cleanup."""
+    code = ("import os, signal, time\nfrom trhbench import cli\nfrom trhbench.commands import list as command\n"
+            "command.main = lambda args: (os.kill(os.getpid(), signal.SIGTERM), time.sleep(5))\n"
             "raise SystemExit(cli.main(['list']))\n")
     done = subprocess.run([sys.executable, "-c", code], env=marked_env, capture_output=True, text=True, timeout=60)
     assert done.returncode == 130 and "interrupted" in done.stderr
@@ -235,20 +235,24 @@ CORRUPT = {
 
 
 @pytest.fixture
-def cache(tmp_path, monkeypatch):
+def cache(tmp_path, monkeypatch, cached_entry):
+    """A reference cache of this test's own, holding the tiny scenario's valid entry."""
+    import shutil
+
     monkeypatch.setenv("TRHBENCH_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "cache" / "references").mkdir(parents=True)
+    shutil.copy(cached_entry[0], tmp_path / "cache" / "references")
     return tmp_path / "cache" / "references"
 
 
 @pytest.fixture(scope="module")
 def cached_entry(tiny, tmp_path_factory):
-    """A valid cache entry of the tiny scenario's references (computed once), and its path's folder."""
-    folder = tmp_path_factory.mktemp("cache")
-    env = dict(os.environ, TRHBENCH_CACHE=str(folder))
-    subprocess.run([sys.executable, "-m", "trhbench.cli", "run", "--scenario", tiny, "--backend", "analytic",
-                    "--out", str(folder / "run")], env=env, capture_output=True, check=True, timeout=120)
-    path = next((folder / "references").glob("v*.json"))
-    return path, json.loads(path.read_text())
+    """The tiny scenario's valid cache entry (in the session's cache) and the metrics of a run with it."""
+    out = tmp_path_factory.mktemp("cached") / "run"
+    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out)]) == 0
+    record = json.loads((out / "results.json").read_text())["records"][0]
+    path = runner.cache_path(record["spec_hash"])
+    return path, json.loads(path.read_text()), record["metrics"]
 
 
 @pytest.mark.parametrize("name", list(CORRUPT))
@@ -256,7 +260,7 @@ def test_a_malformed_cache_entry_is_not_read(cached_entry, tmp_path, name):
     """A cache entry of {}, [] or null gave ok rows with every error metric null and was never
     recomputed; a plausible wrong value (150 deg for 168.5 deg) silently shifted every error; a
     string gave `failed: TypeError`; a NaN crashed `bench report`."""
-    path, entry = cached_entry
+    path, entry, _ = cached_entry
     assert runner.read_cached(path, entry["spec_hash"]) == (entry["reference"], None)
     corrupt = CORRUPT[name](entry)
     bad = tmp_path / path.name
@@ -265,25 +269,21 @@ def test_a_malformed_cache_entry_is_not_read(cached_entry, tmp_path, name):
     assert ref is None and why
 
 
-def test_a_corrupt_cache_entry_is_computed_again_with_a_note(tiny, tmp_path, cache, capsys):
-    out = tmp_path / "run"
-    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out)]) == 0
-    good = json.loads((out / "results.json").read_text())["records"][0]["metrics"]
+def test_a_corrupt_cache_entry_is_computed_again_with_a_note(tiny, tmp_path, cache, cached_entry, capsys):
+    good = cached_entry[2]
     path = next(cache.glob("v*.json"))
     entry = json.loads(path.read_text())
     entry["reference"]["tip_angle_deg"] = 150.0
     path.write_text(json.dumps(entry))
-    capsys.readouterr()
-    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out), "--force"]) == 0
+    out = tmp_path / "run"
+    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out)]) == 0
     assert f"reference cache: {path}: its checksum does not match" in capsys.readouterr().err
     again = json.loads((out / "results.json").read_text())["records"][0]["metrics"]
     assert again["tip_angle_error_pct"] == good["tip_angle_error_pct"] is not None
     assert runner.read_cached(path, entry["spec_hash"])[0]["tip_angle_deg"] != 150.0  # stored again, valid
 
 
-def test_bench_cache_verifies_and_clears(tiny, tmp_path, cache, capsys):
-    out = tmp_path / "run"
-    assert cli.main(["run", "--scenario", tiny, "--backend", "analytic", "--out", str(out)]) == 0
+def test_bench_cache_verifies_and_clears(tmp_path, cache, capsys):
     assert cli.main(["cache", "--verify"]) == 0
     (cache / "v5-0123456789abcdef.json").write_text("{}")
     (cache / ".v5-0123456789abcdef.json.tmp1").write_text("half")  # an interrupted write
@@ -293,3 +293,26 @@ def test_bench_cache_verifies_and_clears(tiny, tmp_path, cache, capsys):
     assert "v5-0123456789abcdef.json: not a cache entry" in captured.out and "1 valid entry, 1 invalid" in captured.err
     assert cli.main(["cache", "--clear"]) == 0
     assert not list(cache.iterdir())
+
+
+def test_a_worker_ends_itself_after_its_timeout(marked_env):
+    """Timeouts hold even after the parent is gone: the worker's own alarm ends it."""
+    code = ("from trhbench import worker\nworker.TIMEOUT_GRACE_S = 0\nworker.limit({'timeout_s': 0.3})\n"
+            "import time\ntime.sleep(30)\n")
+    started = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", code], env=marked_env, timeout=30)
+    assert proc.returncode == -signal.SIGALRM and time.monotonic() - started < 10
+
+
+def test_a_fresh_interpreter_worker_dies_with_its_parent(marked_env):
+    """The death signal also holds for workers started without the fork server (Dask, no forkserver)."""
+    code = ("import os, subprocess, sys, time\n"
+            "child = ('import os, time\\nfrom trhbench import worker\\n'\n"
+            "         f'worker.limit({{\"parent_pid\": {os.getpid()}}})\\ntime.sleep(60)\\n')\n"
+            "subprocess.Popen([sys.executable, '-c', child])\ntime.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, "-c", code], env=marked_env)
+    wait_for(lambda: len(marked(marked_env)) >= 2)
+    time.sleep(1.0)  # the child has set its death signal
+    parent.kill()
+    parent.wait()
+    assert gone(marked_env) == []

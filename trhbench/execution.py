@@ -197,7 +197,8 @@ def previous_records(run_dir: Path) -> list[dict]:
         doc = results.read(run_dir)
         found += doc["records"] + doc.get("other_records", [])
     if (run_dir / JOURNAL).exists():
-        for line in (run_dir / JOURNAL).read_text(encoding="utf-8", errors="replace").splitlines():
+        text = spec.read_bounded(run_dir / JOURNAL, results.MAX_RESULTS_BYTES).decode("utf-8", errors="replace")
+        for line in text.splitlines():
             try:
                 found.append(json.loads(line))
             except json.JSONDecodeError:

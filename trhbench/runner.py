@@ -505,6 +505,8 @@ def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None
     """Run one worker job (a case, or a reference part) in its own process with a timeout. A forked
     worker whose exit the fork server did not report (status 255, no output: measured once in CI on an
     analytic case) is run again once in a fresh interpreter, and its notes say so."""
+    if live.stopped:  # the run is ending: no new process (an interrupt must not wait for one to start)
+        return {"status": "failed", "message": "not started: the run was stopped"}
     fork = _can_fork() if fork is None else fork
     raw = _attempt(job, timeout_s, live, fork)
     if fork and raw.get("exit_code") == LOST and not live.stopped:

@@ -122,8 +122,8 @@ def _die_with_parent(parent_pid: int | None) -> None:
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     except (OSError, AttributeError):  # not Linux: the parent's pipe and the alarm still bound it
         return
-    if os.getppid() == 1 or (parent_pid is not None and os.getppid() != parent_pid and not _forked_from(parent_pid)):
-        os._exit(1)
+    if parent_pid is not None and os.getppid() != parent_pid and not _forked_from(parent_pid):
+        os._exit(1)  # reparented already (to init or a subreaper): the harness is gone
 
 
 def _forked_from(parent_pid: int) -> bool:

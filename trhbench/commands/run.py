@@ -72,7 +72,7 @@ def main(args) -> int:
     try:
         scenarios, cases = plan(args)
         run_dir = run_dir_of(args)
-    except (spec.SpecError, UsageError, ValueError) as exc:
+    except (spec.SpecError, UsageError, ValueError, OSError) as exc:  # OSError: an unreadable file of DIR
         print(str(exc), file=sys.stderr)
         return 2
     try:

@@ -227,7 +227,7 @@ def main(args) -> int:
         plan = plan_from(args)
         scenarios, cases = check(plan)
         run_dir = run_dir_of(args, default="runs/sweep")
-    except (spec.SpecError, UsageError, ValueError) as exc:
+    except (spec.SpecError, UsageError, ValueError, OSError) as exc:  # OSError: an unreadable file of DIR
         print(str(exc), file=sys.stderr)
         return 2
     results.atomic_write(run_dir / PLAN_FILE, json.dumps(plan.to_dict(), indent=1))

@@ -72,7 +72,7 @@ def main(args) -> int:
     try:
         run_dir = run_dir_of(args, default="runs/validate")
         scenarios, cases = plan(args, run_dir)
-    except (spec.SpecError, UsageError, ValueError) as exc:
+    except (spec.SpecError, UsageError, ValueError, OSError) as exc:  # OSError: an unreadable file of DIR
         print(str(exc), file=sys.stderr)
         return 2
     print(f"validate: {len(scenarios)} scenarios, {len(cases)} cases (seed {args.seed})", file=sys.stderr)
