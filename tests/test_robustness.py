@@ -150,7 +150,8 @@ def test_a_signal_during_the_references_ends_the_run_at_once(slow_reference, tmp
     _, err = proc.communicate(timeout=30)
     took = time.monotonic() - sent
     assert proc.returncode == 130, err[-2000:]
-    assert took < 1.5, f"{took:.2f} s"  # 0.3-0.4 s on an idle 2-core machine; the margin is for a loaded one
+    # 0.3-0.7 s on an idle 2-core machine (54 s before); up to 1.8 s measured with the other cores busy
+    assert took < 3.0, f"{took:.2f} s"
     assert f"--resume {out}" in err and "Traceback" not in err
     assert json.loads((out / "results.json").read_text())["manifest"]["complete"] is False
     assert gone(env) == []
