@@ -163,7 +163,7 @@ class MujocoRod(_Mujoco):
         "frictional_support": {"tip_angle_error_pct": 5, "contact_force_error_pct": 20},
     }
     settings_schema = {
-        "n_elements": Integer(16, "free edges along the finger (capped where spacing <= thickness)", ge=2),
+        "n_elements": Integer(16, "free edges along the finger (capped where spacing <= thickness)", ge=2, le=2000),
         "dt": Quantity(2e-3, "time step", units.TIME, gt=0),
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "damping_gain": Quantity(ROD_DAMPING_GAIN, "flex damping = c/EI / gain; the measured gain makes the "
@@ -396,7 +396,7 @@ class MujocoChain(_Mujoco):
     """
 
     settings_schema = {
-        "n_links": Integer(10, "hinge joints (links) along the finger", ge=2),
+        "n_links": Integer(10, "hinge joints (links) along the finger", ge=2, le=2000),
         "dt": Quantity(1e-3, "time step", units.TIME, gt=0),
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "integrator": Choice("implicitfast", "integrator (joint damping is implicit in both)",

@@ -65,7 +65,7 @@ class PyElasticaRod(Backend):
         "frictional_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 9},
     }
     settings_schema = {
-        "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4),
+        "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4, le=2000),
         "dt": Quantity(None, "time step of PositionVerlet; default cfl times the explicit limit", units.TIME, gt=0),
         "cfl": Quantity(0.5, "time step as a fraction of min(dl / sqrt(E / rho), 2 / omega of an element's rotation–shear mode)",
                         units.NONE, gt=0),

@@ -8,6 +8,7 @@ each with its own timeout and record, which spares small cases the process start
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import math
 import multiprocessing
@@ -38,6 +39,58 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 AUTO_BATCH = 50  # cases per process where batching is automatic: a lost batch re-runs at most 50 alone
 POLL_S = 0.01  # (seconds) how often a batch's parent looks for the next finished case
+MEMORY_SHARE = 0.8  # of the machine's memory, split between the cases at once: the default worker limit
+MEMORY_FLOOR = 2 << 30  # (bytes) the default limit is never below this: an engine's start alone may need 1 GB
+_memory_limit: int | None = None  # (bytes) set by `set_memory_limit`; None: `default_memory_limit()`
+
+
+def default_memory_limit(workers: int = 1) -> int:
+    """Address space [bytes] a worker may take by default: MEMORY_SHARE of the machine's memory over
+    `workers` cases at once, at least MEMORY_FLOOR."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return max(MEMORY_FLOOR, int(total * MEMORY_SHARE / max(1, workers)))
+
+
+def set_memory_limit(limit_bytes: int | None) -> None:
+    """The address-space limit [bytes] of every worker started from now on (None: the default)."""
+    global _memory_limit
+    _memory_limit = limit_bytes
+
+
+def memory_limit() -> int:
+    """The address-space limit [bytes] each worker runs under (`resource.RLIMIT_AS`)."""
+    return _memory_limit if _memory_limit is not None else default_memory_limit()
+
+
+def temp_dir(kind: str) -> tempfile.TemporaryDirectory:
+    """A temporary directory named after this process (trhbench-PID-KIND-...), so that one left by a
+    killed process can be told from a live one's (`remove_stale_temp_dirs`)."""
+    return tempfile.TemporaryDirectory(prefix=f"trhbench-{os.getpid()}-{kind}-")
+
+
+def remove_stale_temp_dirs() -> int:
+    """Remove the temporary directories of trhbench processes that no longer run; returns how many."""
+    import re
+    import shutil
+
+    removed = 0
+    for path in Path(tempfile.gettempdir()).glob("trhbench-*-*"):
+        match = re.match(r"trhbench-(\d+)-", path.name)
+        if not match or not path.is_dir() or path.stat().st_uid != os.getuid() or _alive(int(match.group(1))):
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process of that pid
+        return True
+    return True
 
 
 @dataclass(frozen=True)
@@ -241,10 +294,10 @@ def _batch_records(cases: list[Case], live: Live, fork: bool | None):
         jobs = [_job(c) for c in cases]
     except Exception:  # e.g. a scenario file gone: each case then gets its own row
         return 0, None
-    with tempfile.TemporaryDirectory(prefix="trhbench-batch-") as tmp:
+    with temp_dir("batch") as tmp:
         inp, out, err = Path(tmp, "batch.json"), Path(tmp, "out"), Path(tmp, "stderr.txt")
         out.mkdir()
-        inp.write_text(json.dumps({"batch": jobs}))
+        inp.write_text(json.dumps({"batch": jobs, "limits": _limits(sum(c.timeout_s for c in cases))}))
         since = time.time()  # wall clock, as the result files' mtimes: when the worker began each case
         proc = _Worker((str(inp), str(out), str(err)), live, _can_fork() if fork is None else fork)
         try:
@@ -318,11 +371,12 @@ def reference_for(scenario: spec.Scenario, timeout_s: float = 600.0, live: Live 
     with _REF_LOCKS_GUARD:
         lock = _REF_LOCKS.setdefault(scenario.spec_hash, threading.Lock())
     with lock:
-        path = cache_dir() / f"v{reference.VERSION}-{scenario.spec_hash}.json"
-        try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            pass
+        path = cache_path(scenario.spec_hash)
+        cached, why = read_cached(path, scenario.spec_hash)
+        if cached is not None:
+            return cached
+        if why:
+            print(f"reference cache: {path}: {why}; computing the reference again", file=sys.stderr)
         static = _reference_part(scenario, "static", timeout_s, live)
         budget = float(os.environ.get("TRHBENCH_DYNAMIC_BUDGET_S", DYNAMIC_BUDGET_S))
         static["dynamic"] = _reference_part(scenario, "dynamic", min(timeout_s, budget), live)
@@ -338,11 +392,62 @@ def _transient(ref: dict) -> bool:
     return any(part.get("transient") for part in (ref, ref["dynamic"]))
 
 
+CACHE_FORMAT = "trhbench reference cache 1"
+MAX_CACHE_BYTES = 64 << 20  # (bytes) a reference is ~0.1 MB; a larger entry is not one the harness wrote
+
+
+def cache_path(spec_hash: str) -> Path:
+    """The cache entry of a scenario's references at the current reference version."""
+    return cache_dir() / f"v{reference.VERSION}-{spec_hash}.json"
+
+
+def _checksum(ref: dict) -> str:
+    from trhbench.results import dumps
+
+    return hashlib.sha256(json.dumps(json.loads(dumps(ref)), sort_keys=True).encode()).hexdigest()
+
+
+def cache_entry(spec_hash: str, ref: dict) -> str:
+    """A cache entry's text (strict JSON): the reference with its spec hash, reference version and sha256."""
+    from trhbench.results import dumps
+
+    return dumps({"format": CACHE_FORMAT, "spec_hash": spec_hash, "reference_version": reference.VERSION,
+                  "sha256": _checksum(ref), "reference": ref})
+
+
+def read_cached(path: Path, spec_hash: str) -> tuple[dict | None, str | None]:
+    """(the reference, None) from a valid cache entry; (None, why) for one that is not (malformed,
+    another spec hash or version, a wrong checksum); (None, None) where there is none."""
+    from trhbench.results import reference_problem
+
+    try:
+        entry = json.loads(spec.read_bounded(path, MAX_CACHE_BYTES), parse_constant=_no_constant)
+    except FileNotFoundError:
+        return None, None
+    except (OSError, ValueError, RecursionError) as exc:
+        return None, f"unreadable ({type(exc).__name__}: {str(exc)[:100]})"
+    if not isinstance(entry, dict) or entry.get("format") != CACHE_FORMAT or not isinstance(entry.get("reference"), dict):
+        return None, f"not a cache entry ({CACHE_FORMAT!r} with a reference object)"
+    ref = entry["reference"]
+    checks = ((entry.get("spec_hash") == spec_hash, f"of spec hash {entry.get('spec_hash')!r}, not {spec_hash}"),
+              (entry.get("reference_version") == reference.VERSION,
+               f"of reference version {entry.get('reference_version')!r}, not {reference.VERSION}"),
+              (entry.get("sha256") == _checksum(ref), "its checksum does not match its reference (edited or corrupt)"),
+              (("problem" in ref or "tip_angle_deg" in ref) and isinstance(ref.get("dynamic"), dict),
+               "a reference without its static and dynamic parts"))
+    why = next((message for ok, message in checks if not ok), None) or reference_problem(ref)
+    return (None, f"reference{why}" if why.startswith(".") else why) if why else (ref, None)
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} in a cache entry (the harness writes strict JSON)")
+
+
 def _store(path: Path, ref: dict) -> None:
     from trhbench.results import atomic_write
 
     try:
-        atomic_write(path, json.dumps(ref))
+        atomic_write(path, cache_entry(path.stem.split("-", 1)[1], ref))
     except OSError:  # a read-only home only costs a recomputation next time
         pass
 
@@ -400,6 +505,8 @@ def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None
     """Run one worker job (a case, or a reference part) in its own process with a timeout. A forked
     worker whose exit the fork server did not report (status 255, no output: measured once in CI on an
     analytic case) is run again once in a fresh interpreter, and its notes say so."""
+    if live.stopped:  # the run is ending: no new process (an interrupt must not wait for one to start)
+        return {"status": "failed", "message": "not started: the run was stopped"}
     fork = _can_fork() if fork is None else fork
     raw = _attempt(job, timeout_s, live, fork)
     if fork and raw.get("exit_code") == LOST and not live.stopped:
@@ -410,11 +517,17 @@ def _spawn_job(job: dict, timeout_s: float, live: Live, fork: bool | None = None
     return raw
 
 
+def _limits(timeout_s: float) -> dict:
+    """What a worker enforces on itself (`worker.limit`): its memory, and its own end shortly after
+    the parent's timeout, which holds even if the parent is killed."""
+    return {"memory_bytes": memory_limit(), "timeout_s": timeout_s, "parent_pid": os.getpid()}
+
+
 def _attempt(job: dict, timeout_s: float, live: Live, fork: bool) -> dict:
     """One run of a worker job; a died worker's record carries its exit_code."""
-    with tempfile.TemporaryDirectory(prefix="trhbench-") as tmp:
+    with temp_dir("case") as tmp:
         inp, out, err = Path(tmp, "case.json"), Path(tmp, "out.json"), Path(tmp, "stderr.txt")
-        inp.write_text(json.dumps(job))
+        inp.write_text(json.dumps({**job, "limits": _limits(timeout_s)}))
         started = time.perf_counter()
         proc = _Worker((str(inp), str(out), str(err)), live, fork)
         try:
@@ -426,14 +539,27 @@ def _attempt(job: dict, timeout_s: float, live: Live, fork: bool) -> dict:
         elapsed = time.perf_counter() - started
         tail = err.read_text(errors="replace")[-2000:] if err.exists() else ""
         if code != 0 or not out.exists():
-            why = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
-            return {"status": "failed", "message": f"worker process died ({why})", "stderr_tail": tail,
-                    "exit_code": code}
+            return {"status": "failed", "message": died_message(code, tail), "stderr_tail": tail, "exit_code": code}
         raw = json.loads(out.read_text())
         raw["process_s"] = elapsed
         if raw["status"] == "failed":
             raw["stderr_tail"] = tail
         return raw
+
+
+OUT_OF_MEMORY = ("MemoryError", "bad_alloc", "Cannot allocate memory", "out of memory", "Out of memory")
+
+
+def died_message(code: int, stderr_tail: str) -> str:
+    """Why a worker ended without its result: the signal or exit status, and the memory limit where its
+    stderr says an allocation failed."""
+    try:
+        why = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
+    except ValueError:  # a signal number Python has no name for
+        why = f"signal {-code}"
+    if any(word in stderr_tail for word in OUT_OF_MEMORY):
+        why += f"; out of memory under its limit of {memory_limit() / 2**30:.3g} GiB (--memory-limit)"
+    return f"worker process died ({why})"
 
 
 def _can_fork() -> bool:
@@ -487,6 +613,7 @@ class _Worker:
 def _forked_worker(inp: str, out: str, err: str) -> None:
     """Child side of a forked `_Worker`: own process group, stdout and stderr to a file, then the worker."""
     os.setsid()  # its own group, so a timeout also kills what the engine started
+    _release_fork_server()
     fd = os.open(err, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -495,6 +622,21 @@ def _forked_worker(inp: str, out: str, err: str) -> None:
     worker.main([inp, out])
     sys.stdout.flush(), sys.stderr.flush()
     os._exit(0)  # skip the parent's atexit hooks that the fork inherited
+
+
+def _release_fork_server() -> None:
+    """Close the fork server's liveness pipe that every forked child inherits: the server ends when the
+    harness does only once no child holds it, and its end is what kills the workers (`worker.limit`)."""
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)
+    fd = getattr(server, "_forkserver_alive_fd", None)
+    if fd is not None:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+        server._forkserver_alive_fd = None
 
 
 def _kill_group(pid: int) -> None:
