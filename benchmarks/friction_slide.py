@@ -7,7 +7,7 @@ defaults; its T/N series is read from the contact force on the cube's top face (
 N = -F_z). The reference's quasi-static T/N is solved at a few times along the load path.
 
 Run: .venv/bin/python benchmarks/friction_slide.py [--publish] [BACKEND ...]
---publish writes results/friction_slide.md and results/plots/friction_slide.png.
+--publish writes results/sliding_friction.md and results/plots/sliding_friction.png.
 """
 from __future__ import annotations
 
@@ -84,9 +84,9 @@ def main(args: list[str]) -> None:
                         f"{100 * (window.mean() / mu - 1):+.1f} % | {wall:.1f} |")
         print(rows[-1], flush=True)
     if publish:
-        _plot(series, refs, mu, ROOT / "plots" / "friction_slide.png")
+        _plot(series, refs, mu, ROOT / "plots" / "sliding_friction.png")
         ref_line = ", ".join(f"{t:g} s: {'off' if r is None else f'{r:+.3f}'}" for t, r in refs)
-        (ROOT / "friction_slide.md").write_text("\n".join([
+        (ROOT / "sliding_friction.md").write_text("\n".join([
             "# Dynamic friction: |T/N| against mu while the tip slides", "",
             "- produced by: `.venv/bin/python benchmarks/friction_slide.py --publish`, every engine at its defaults "
             "on the shipped `friction_slide` (mu = 0.3)",
@@ -94,8 +94,8 @@ def main(args: list[str]) -> None:
             f"- the reference's quasi-static T/N along the load path (+ away from the clamp): {ref_line}",
             "- engines without point loads or friction are not in the table (`bench run --scenario friction_slide` "
             "gives their `unsupported` rows)", "",
-            "![friction_slide](plots/friction_slide.png)", "", *head, *rows, ""]), encoding="utf-8")
-        print(f"wrote {ROOT / 'friction_slide.md'}")
+            "![friction_slide](plots/sliding_friction.png)", "", *head, *rows, ""]), encoding="utf-8")
+        print(f"wrote {ROOT / 'sliding_friction.md'}")
 
 
 def _plot(series, refs, mu, path: Path) -> None:

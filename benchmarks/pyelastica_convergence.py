@@ -101,7 +101,7 @@ or the material arclength a corner touched), with the normal damping, capped at 
 cap the anchor slides with the contact. A held load then moves the contact by T/k only (0.3 µm),
 where the former `tanh` law (μ F_n tanh(|v_t| / `slip_velocity`), still selectable) let it creep
 at about slip_velocity: the held grasp_cube_friction read +78 % after 5 s, anchored +4.8 % without
-drift, and friction_slide slides at |T/N| = μ (results/friction_creep.md, results/friction_slide.md).
+drift, and friction_slide slides at |T/N| = μ (results/friction_creep.md, results/sliding_friction.md).
 The reported force is the mean over the last
 `advance()` of minus the sum of these forces.
 
