@@ -156,3 +156,14 @@ def test_trajectory_metric_judges_the_step_against_the_dynamic_reference(tmp_pat
     errors = [c["error_pct"] for c in group["cases"]]
     assert all(e is not None and e > 0 for e in errors)
     assert errors[0] == pytest.approx(errors[1], rel=0.05)
+
+
+def test_sweep_tables_escape_html_from_messages_and_settings():
+    from trhbench import sweep
+
+    case = {"is_reference": False, "error_pct": None, "realtime_factor": None, "wall_s": None, "pareto": False,
+            "status": "failed", "message": "<script>alert(1)</script> | x", "swept": {"n": "<b>"}}
+    group = {"scenario": "s", "backend": "b", "accuracy_label": "a", "cases": [case], "convergence": [],
+             "resolution_setting": None, "cheapest": None}
+    text = "\n".join(sweep._group_markdown(group))
+    assert "<script>" not in text and "&lt;script&gt;" in text and "<b>" not in text

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench.backends import registry
+from trhbench.report import md_cell
 from trhbench.runner import Case
 
 SWEEP_SCHEMA_VERSION = 1
@@ -301,8 +302,8 @@ def _group_markdown(g: dict) -> list[str]:
         err = "reference" if c["is_reference"] else ("—" if c["error_pct"] is None else f"{c['error_pct']:.3g}")
         rtf = "—" if c["realtime_factor"] is None else f"{c['realtime_factor']:.3g}"
         wall = "—" if c["wall_s"] is None else f"{c['wall_s']:.3g}"
-        status = c["status"] if c["status"] == "ok" else f"{c['status']}: {c['message'][:80]}".replace("|", "/")
-        out.append(f"| {_settings_text(c['swept'])} | {status} | {err} | {rtf} | {wall} | {'yes' if c['pareto'] else ''} |")
+        status = c["status"] if c["status"] == "ok" else md_cell(f"{c['status']}: {c['message'][:80]}")
+        out.append(f"| {md_cell(_settings_text(c['swept']))} | {status} | {err} | {rtf} | {wall} | {'yes' if c['pareto'] else ''} |")
     out.append("")
     for curve in g["convergence"]:
         p = "n/a (fewer than two points with a nonzero error)" if curve["order_p"] is None else f"{curve['order_p']:.2f}"
