@@ -163,3 +163,15 @@ def _resume_dir(args) -> Path:
 def command_line() -> list[str] | None:
     """The command as typed, for the manifest."""
     return ["bench", *sys.argv[1:]] if sys.argv else None
+
+
+def execute_cases(args, cases, run_dir: Path, scenarios):
+    """`execution.execute` with the command's --workers, --scheduler, --resume and --batch: (records,
+    complete), or None after a failed write (a full disk), whose message, with how to finish the
+    run, is printed."""
+    try:
+        return execution.execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
+                                 resume=bool(args.resume), command=command_line(), batch=args.batch)
+    except execution.RunWriteError as exc:
+        print(str(exc), file=sys.stderr)
+        return None

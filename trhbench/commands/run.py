@@ -10,9 +10,9 @@ import sys
 
 from trhbench import results, spec
 from trhbench.backends import registry
-from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
+from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, execute_cases,
                                       parse_overrides, run_dir_of)
-from trhbench.execution import INTERRUPTED, RunWriteError, execute, unique_cases
+from trhbench.execution import INTERRUPTED, unique_cases
 from trhbench.runner import Case
 
 
@@ -75,12 +75,10 @@ def main(args) -> int:
     except (spec.SpecError, UsageError, ValueError, OSError) as exc:  # OSError: an unreadable file of DIR
         print(str(exc), file=sys.stderr)
         return 2
-    try:
-        records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                    resume=bool(args.resume), command=command_line(), batch=args.batch)
-    except RunWriteError as exc:  # a full disk: the message says how to finish the run
-        print(str(exc), file=sys.stderr)
+    outcome = execute_cases(args, cases, run_dir, scenarios)
+    if outcome is None:
         return 1
+    records, complete = outcome
     path = run_dir / "results.json"
     if not complete:
         print(f"wrote {len(records)} of {len(cases)} cases to {path}; finish with --resume {run_dir}", file=sys.stderr)

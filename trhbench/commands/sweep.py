@@ -14,9 +14,9 @@ from pathlib import Path
 
 from trhbench import results, spec, sweep, units
 from trhbench.backends import registry
-from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
+from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, execute_cases,
                                       parse_overrides, parse_value, run_dir_of, split_assignment)
-from trhbench.execution import INTERRUPTED, RunWriteError, execute
+from trhbench.execution import INTERRUPTED
 from trhbench.runner import case_key, resolved_settings
 
 PLAN_FILE = "sweep_plan.json"  # the plan of a sweep, so that `--resume DIR` alone can finish it
@@ -232,12 +232,10 @@ def main(args) -> int:
         return 2
     results.atomic_write(run_dir / PLAN_FILE, json.dumps(plan.to_dict(), indent=1))
     print(f"sweep: {len(cases)} cases", file=sys.stderr)
-    try:
-        records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                    resume=bool(args.resume), command=command_line(), batch=args.batch)
-    except RunWriteError as exc:  # a full disk: the message says how to finish the run
-        print(str(exc), file=sys.stderr)
+    outcome = execute_cases(args, cases, run_dir, scenarios)
+    if outcome is None:
         return 1
+    records, complete = outcome
     manifest = results.read(run_dir)["manifest"]
     written = sweep.write(run_dir, sweep.analyse(records, plan), manifest)
     if not complete:

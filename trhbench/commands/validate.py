@@ -14,8 +14,9 @@ from pathlib import Path
 
 from trhbench import families, results, spec, validation
 from trhbench.backends import registry
-from trhbench.commands.common import UsageError, add_execution_options, check_timeout, command_line, run_dir_of
-from trhbench.execution import INTERRUPTED, RunWriteError, execute, unique_cases
+from trhbench.commands.common import (UsageError, add_execution_options, check_timeout, command_line,
+                                      execute_cases, run_dir_of)
+from trhbench.execution import INTERRUPTED, unique_cases
 from trhbench.runner import Case
 
 DEFAULT_SEED, DEFAULT_N = 1, 20
@@ -76,12 +77,10 @@ def main(args) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     print(f"validate: {len(scenarios)} scenarios, {len(cases)} cases (seed {args.seed})", file=sys.stderr)
-    try:
-        records, complete = execute(cases, run_dir, scenarios, workers=args.workers, scheduler=args.scheduler,
-                                    resume=bool(args.resume), command=command_line(), batch=args.batch)
-    except RunWriteError as exc:  # a full disk: the message says how to finish the run
-        print(str(exc), file=sys.stderr)
+    outcome = execute_cases(args, cases, run_dir, scenarios)
+    if outcome is None:
         return 1
+    records, complete = outcome
     if not complete:
         print(f"wrote {len(records)} of {len(cases)} cases; finish with --resume {run_dir}", file=sys.stderr)
         return INTERRUPTED
