@@ -185,10 +185,7 @@ class ExudynBeam(Backend):
             if follower:
                 a = self.mbs.GetNodeOutput(self.nodes[e], position)
                 b = self.mbs.GetNodeOutput(self.nodes[e + 1], position)
-                tx, tz = b[0] - a[0], b[1] - a[1]
-                norm = math.hypot(tx, tz)
-                tx, tz = tx / norm, tz / norm
-                dx, dz = tx * dx - tz * dz, tz * dx + tx * dz
+                dx, dz = physics.follower_direction((dx, dz), b[0] - a[0], b[1] - a[1])
             self.mbs.SetLoadParameter(load, "loadVector", [f * dx, f * dz, 0.0])
 
     def _add_net_weight(self) -> None:

@@ -316,10 +316,7 @@ class MujocoRod(_Mujoco):
         for k, w, ramp, (dx, dz), follower in self.point_loads:
             f = ramp(t)
             if follower:
-                tx, tz = p[k + 2, 0] - p[k + 1, 0], p[k + 2, 2] - p[k + 1, 2]
-                norm = math.hypot(tx, tz)
-                tx, tz = tx / norm, tz / norm
-                dx, dz = tx * dx - tz * dz, tz * dx + tx * dz
+                dx, dz = physics.follower_direction((dx, dz), p[k + 2, 0] - p[k + 1, 0], p[k + 2, 2] - p[k + 1, 2])
             if k > 0:  # vertex k (row k - 1); the clamp vertex (k = 0) is pinned
                 xfrc[k - 1, 0] += (1 - w) * f * dx
                 xfrc[k - 1, 2] += (1 - w) * f * dz

@@ -26,8 +26,6 @@ docs/backends/pyelastica.md.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from trhbench import model, physics, units
@@ -300,10 +298,7 @@ class FingerLoads:
         for k, w, ramp, (dx, dz), follower in self.point_loads:
             f = ramp(time)
             if follower:
-                tx, tz = pos[0, k + 1] - pos[0, k], pos[2, k + 1] - pos[2, k]
-                norm = math.hypot(tx, tz)
-                tx, tz = tx / norm, tz / norm
-                dx, dz = tx * dx - tz * dz, tz * dx + tx * dz
+                dx, dz = physics.follower_direction((dx, dz), pos[0, k + 1] - pos[0, k], pos[2, k + 1] - pos[2, k])
             force[0, k] += (1 - w) * f * dx
             force[2, k] += (1 - w) * f * dz
             force[0, k + 1] += w * f * dx

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench import reference, spec
+from trhbench.commands.common import parse_value
 from trhbench.metrics import core, registry
 from trhbench.simulate import simulate
 
@@ -39,19 +40,10 @@ def held_grasp() -> spec.Scenario:
 
 
 def parse(arg: str) -> tuple[str, dict]:
-    """'backend:key=value,key=value' into the name and its settings (numbers as numbers)."""
+    """'backend:key=value,key=value' into the name and its settings (values as `--set` reads them)."""
     name, _, rest = arg.partition(":")
-    settings = {}
-    for item in filter(None, rest.split(",")):
-        key, _, value = item.partition("=")
-        try:
-            settings[key] = int(value)
-        except ValueError:
-            try:
-                settings[key] = float(value)
-            except ValueError:
-                settings[key] = value
-    return name, settings
+    pairs = (item.partition("=") for item in filter(None, rest.split(",")))
+    return name, {key: parse_value(value, f"{name}.{key}") for key, _, value in pairs}
 
 
 def row(scenario: spec.Scenario, ref: dict, arg: str) -> str:

@@ -254,6 +254,15 @@ def chain_loads(scenario: Scenario, chain: StaggeredChain, notes: list) -> list[
     return out
 
 
+def follower_direction(direction: tuple, chord_x: float, chord_z: float) -> tuple[float, float]:
+    """A follower load's rest direction (x, z), given on the straight finger (tangent +x), turned with
+    the chord (chord_x, chord_z) [m] of the element that carries it: its world direction (x, z)."""
+    norm = math.hypot(chord_x, chord_z)
+    tx, tz = chord_x / norm, chord_z / norm
+    dx, dz = direction
+    return tx * dx - tz * dz, tz * dx + tx * dz
+
+
 def staggered_chain(length: float, n: int) -> StaggeredChain:
     """The staggered chain of n joints along a finger of `length` [m]."""
     link = length / n
