@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from trhbench import model
-from trhbench.torque import ModelRangeError
 from trhbench.backends.base import Backend, Observation, Unsupported
-from trhbench.fields import Integer, Quantity
-from trhbench import units
+from trhbench.physics.torque import ModelRangeError
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Integer, Quantity
 
 
 class QuasiStaticElastica(Backend):
@@ -18,9 +18,9 @@ class QuasiStaticElastica(Backend):
     settings_schema = {"points": Integer(41, "centreline points reported", ge=3, le=10000)}
     quasi_static = True
     models_buoyancy = models_obstacles = reports_contact_force = True
-    models_friction = True  # Coulomb contact on box faces (trhbench.contact), through model.QuasiStatic
-    models_square_tip = models_contact_thickness = True  # the reference models both (trhbench.contact)
-    models_point_loads = True  # the reference's discrete rod takes them (trhbench.contact)
+    models_friction = True  # Coulomb contact on box faces (trhbench.reference.contact), through model.QuasiStatic
+    models_square_tip = models_contact_thickness = True  # the reference models both (trhbench.reference.contact)
+    models_point_loads = True  # the reference's discrete rod takes them (trhbench.reference.contact)
     batch_safe = True  # plain Python and SciPy: nothing outlives a case
     models_out_of_plane_gravity = False
     why_not = {"models_out_of_plane_gravity": "the reference is planar"}

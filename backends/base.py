@@ -130,7 +130,7 @@ class Backend:
     # (`bench run/sweep --batch`, default batches for such backends); False keeps one process per case
     batch_safe: bool = False
     why_not: dict = {}
-    # `bench validate` (trhbench.families): the declared bound on the 90th percentile of each scored
+    # `bench validate` (trhbench.studies.families): the declared bound on the 90th percentile of each scored
     # |metric| per family, {family: {metric: bound}}, measured at the defaults and stated where the
     # claim was measured; and, for an engine too slow for every case, the cases it runs per family
     validation_claims: dict = {}

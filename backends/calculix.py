@@ -1,7 +1,7 @@
 """CalculiX (ccx) backend: the finger as a 3-D hex-meshed solid, NLGEOM static steps along the load
 path, the pneumatic moment as an end couple on a rigid tip face, fixed boxes as contact pairs.
 
-The deck comes from `trhbench.abaqus` (dialect "calculix"); ccx runs it in a temporary folder and
+The deck comes from `trhbench.interop.abaqus` (dialect "calculix"); ccx runs it in a temporary folder and
 the displacements and the obstacles' reactions are read back from the .dat file.
 """
 from __future__ import annotations
@@ -17,10 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from trhbench import abaqus, model, units
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Choice, Integer, Quantity
-from trhbench.torque import ModelRangeError
+from trhbench.interop import abaqus
+from trhbench.physics.torque import ModelRangeError
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 MAX_STEP = 0.5  # (rad) largest secant correction of a tip rotation, against overshoot past a fold
 _BLOCK = re.compile(r"^\s*(displacements|forces|total force) \S+ for set (\S+) and time\s+(\S+)", re.M)

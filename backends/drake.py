@@ -1,6 +1,6 @@
 """Drake backend: the finger as a deformable body (implicit FEM on linear tetrahedra, SAP contact).
 
-The mesh is trhbench's structured Kuhn mesh (`trhbench.mesh`, the same file pybullet_fem and the
+The mesh is trhbench's structured Kuhn mesh (`trhbench.physics.mesh`, the same file pybullet_fem and the
 CalculiX C3D4 run of benchmarks/same_mesh.py load). The root-face nodes are fixed to the world and
 the tip-face nodes to a rigid cap (DeformableModel.AddFixedConstraint). Drake has no active-stress
 or pressure load, so the actuator moment M(t, theta) is a couple on the cap, evaluated before every
@@ -18,9 +18,11 @@ import math
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Choice, Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 MATERIALS = {"linear_corotated": "kLinearCorotated", "corotated": "kCorotated", "neo_hookean": "kNeoHookean",
              "linear": "kLinear"}
@@ -70,7 +72,7 @@ class DrakeFem(Backend):
         return _drake_version()
 
     def build(self) -> None:
-        from trhbench.mesh import finger_vtk
+        from trhbench.physics.mesh import finger_vtk
 
         f = self.scenario.finger
         self.shape = tuple(self.settings[k] for k in ("elements_length", "elements_width", "elements_thickness"))
@@ -175,7 +177,7 @@ class DrakeFem(Backend):
 
     def _notes(self, n_tets: int) -> None:
         nx, ny, nz = self.shape
-        self.notes.append(f"{n_tets} linear tets ({nx}x{ny}x{nz} hexahedra x 6, trhbench.mesh), "
+        self.notes.append(f"{n_tets} linear tets ({nx}x{ny}x{nz} hexahedra x 6, trhbench.physics.mesh), "
                           f"{len(self.points)} nodes, {self.settings['material']} material, dt = {self.dt:.3g} s; "
                           "linear tets lock in bending (far too stiff when coarse, more so at nu near 0.5)")
         self.notes.append("actuator moment as a couple on a rigid cap fixed to the tip-face nodes (cap mass "

@@ -15,9 +15,11 @@ import math
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
-from trhbench.fields import Choice, Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 STIFFNESS = (0, 1, -2)  # dimension of N/m
 THETA_TOL = 1e-9  # (rad) consistency of the static tip angle with the actuator moment it was solved at
@@ -165,7 +167,7 @@ class ExudynBeam(Backend):
     def _add_point_loads(self) -> None:
         """[[loads]]: a LoadForceVector on a marker of the element that holds each load's arclength,
         its vector written before every step (`_set_point_loads`)."""
-        from trhbench.actuation import Ramp
+        from trhbench.physics.actuation import Ramp
         from exudyn.itemInterface import LoadForceVector, MarkerBodyPosition
 
         n, le = len(self.elements), self.scenario.finger.length / len(self.elements)

@@ -1,6 +1,6 @@
 """Genesis backend: the finger as an FEM body of Genesis's *muscle* material (explicit FEM, linear tets).
 
-The mesh is trhbench's structured Kuhn mesh (`trhbench.mesh`, the tets pybullet_fem, drake_fem and
+The mesh is trhbench's structured Kuhn mesh (`trhbench.physics.mesh`, the tets pybullet_fem, drake_fem and
 the CalculiX C3D4 run load), handed to Genesis as is: its own path would tetrahedralise the surface
 with tetgen (and cache the result under ~/.cache/genesis by surface hash) and split every tet whose
 four nodes lie on the surface, which is every tet of a one-hexahedron-wide strip.
@@ -22,9 +22,11 @@ import math
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Choice, Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 INSTALL = "make genesis, or pip install -c constraints-genesis.txt -e '.[genesis]'"  # its own pins: pillow < 12
 FLOOR_M = -10.0  # (m) Genesis's FEM floor, moved far below the finger (its default z = 0 is the clamp height)
@@ -75,7 +77,7 @@ class GenesisFem(Backend):
         return [] if importlib.util.find_spec("genesis") else [f"the genesis extra ({INSTALL})"]
 
     def build(self) -> None:
-        from trhbench.mesh import strip_tet_mesh
+        from trhbench.physics.mesh import strip_tet_mesh
 
         f = self.scenario.finger
         self.shape = tuple(self.settings[k] for k in ("elements_length", "elements_width", "elements_thickness"))
@@ -160,7 +162,7 @@ class GenesisFem(Backend):
 
     def _notes(self) -> None:
         nx, ny, nz = self.shape
-        self.notes.append(f"{len(self.tets)} linear tets ({nx}x{ny}x{nz} hexahedra x 6, trhbench.mesh), "
+        self.notes.append(f"{len(self.tets)} linear tets ({nx}x{ny}x{nz} hexahedra x 6, trhbench.physics.mesh), "
                           f"{len(self.points)} nodes, {self.settings['material']}, explicit FEM, dt = {self.dt:.3g} s "
                           f"(cfl {self.settings['cfl']:g}); "
                           "linear tets lock in bending (too stiff when coarse)")

@@ -13,9 +13,11 @@ import time
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
-from trhbench.fields import Choice, Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 SOLVERS = ("Newton", "CG")
 STIFF = "0.99 0.9999 0.001"  # solimp of the edge constraints: impedance near 1, so edges hardly stretch
@@ -298,7 +300,7 @@ class MujocoRod(_Mujoco):
     def rod_point_loads(self) -> list:
         """[[loads]] as (free-vertex row k - 1 of the vertex at s = k l, its share 1 - w, the share w of the
         next vertex, magnitude Ramp, direction (x, z), follower); the clamp vertex's share goes to the pin."""
-        from trhbench.actuation import Ramp
+        from trhbench.physics.actuation import Ramp
 
         out = []
         for ld in self.scenario.loads:

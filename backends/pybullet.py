@@ -29,10 +29,12 @@ import time
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Integer, Quantity
-from trhbench.mesh import strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
+from trhbench.physics.mesh import strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Integer, Quantity
 
 MAX_JOINT_VELOCITY = 1e4  # (rad/s) Bullet clamps joint rates at 100 rad/s by default
 FINGER_GROUP, BOX_GROUP = 1, 2  # collision filter bits

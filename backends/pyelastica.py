@@ -28,9 +28,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Choice, Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 
 
@@ -283,7 +285,7 @@ class FingerLoads:
     def _point_loads(self, sc) -> list:
         """[[loads]] as (node k, share of node k + 1, magnitude Ramp, direction (x, z), follower): node
         k >= 1 sits at s = (k - 1/2) dl, node 0 half an element behind the clamp."""
-        from trhbench.actuation import Ramp
+        from trhbench.physics.actuation import Ramp
 
         out = []
         for ld in sc.loads:

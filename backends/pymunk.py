@@ -26,9 +26,11 @@ import time
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation
-from trhbench.fields import Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Integer, Quantity
 
 FINGER, OBSTACLE = 1, 2  # collision types
 GAUSS = np.polynomial.legendre.leggauss(3)  # drag quadrature along a link (nodes, weights on [-1, 1])

@@ -118,7 +118,7 @@ def _installed_distributions() -> dict[str, list[str]]:
 
 def check_settings(name: str, settings: dict, problems) -> dict:
     """Validate `[backends.NAME]` settings into `problems`; returns the parsed settings."""
-    from trhbench.fields import parse_table
+    from trhbench.spec.fields import parse_table
 
     cls = load_class(name)
     return parse_table(settings, cls.settings_schema, f"backends.{name}", problems)

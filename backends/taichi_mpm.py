@@ -18,9 +18,11 @@ import time
 
 import numpy as np
 
-from trhbench import model, physics, units
+from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
-from trhbench.fields import Choice, Integer, Quantity
+from trhbench.reference import model
+from trhbench.spec import units
+from trhbench.spec.fields import Choice, Integer, Quantity
 
 _TAICHI = {"generation": 0}  # this process's ti.init: "want" {arch, precision}, "got" arch, "generation"
 MAX_BOXES = 8  # obstacles a compiled kernel holds; more raise Unsupported
@@ -95,9 +97,9 @@ class TaichiMpm(Backend):
 
     @classmethod
     def version(cls) -> str:
-        import taichi as ti
+        from importlib import metadata
 
-        return "taichi " + ".".join(map(str, ti.__version__))
+        return "taichi " + metadata.version("taichi")  # importing taichi would print its banner into `bench list`
 
     # ------------------------------------------------------------------ build
     def build(self) -> None:

@@ -23,9 +23,9 @@ import time
 from pathlib import Path
 
 from trhbench import spec
-from trhbench.execution import execute
 from trhbench.metrics.registry import METRICS, TIMING
-from trhbench.runner import Case, reference_for, run_case
+from trhbench.run.execution import execute
+from trhbench.run.runner import Case, reference_for, run_case
 
 MEASURED = {m.name for m in METRICS.values() if m.kind == TIMING} - {"steps", "sim_time_s"}
 CONSTANT_MOMENT = """id = "constant_moment_air-v1"
@@ -94,7 +94,7 @@ def rollout(args) -> None:
     import numpy as np
     from mujoco import rollout as mj_rollout
 
-    from trhbench.simulate import Session
+    from trhbench.run.simulate import Session
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp, "cm.toml")

@@ -6,7 +6,7 @@ fold_inflation scenario against the elastica, each at four mesh resolutions.
 
 .venv/bin/python benchmarks/calculix_convergence.py --chambered   (about 5 minutes a nu)
 PneuNet-style chambers pressurised by *DLOAD on their walls: tip angle at five pressures against
-the first-order end-cap model (trhbench.abaqus.chamber_moment_estimate), at nu = 0 and 0.45.
+the first-order end-cap model (trhbench.interop.abaqus.chamber_moment_estimate), at nu = 0 and 0.45.
 """
 from __future__ import annotations
 
@@ -16,8 +16,9 @@ import time
 import tomllib
 from pathlib import Path
 
-from trhbench import model, spec
-from trhbench.simulate import Session
+from trhbench import spec
+from trhbench.reference import model
+from trhbench.run.simulate import Session
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "backends" / "calculix.md"
 MESHES = ((10, 2, 2, "C3D8I"), (20, 2, 2, "C3D8I"), (40, 2, 4, "C3D8I"), (40, 4, 4, "C3D8I"),
@@ -72,8 +73,8 @@ def chambered_rows(nu: float) -> tuple[list[str], float]:
     import subprocess
     import tempfile
 
-    from trhbench import abaqus
     from trhbench.backends.calculix import _blocks
+    from trhbench.interop import abaqus
 
     base = spec.load(spec.resolve("fold_inflation"))
     sc = dataclasses.replace(base, finger=dataclasses.replace(base.finger, poisson_ratio=nu),

@@ -24,7 +24,7 @@ import numpy as np
 
 from trhbench import reference, spec
 from trhbench.backends import registry
-from trhbench.simulate import simulate
+from trhbench.run.simulate import simulate
 
 REFINE_TOL = 0.5  # [%] change of |F| between two meshes that ends the refinement
 MESHES = ((20, 2, 2), (40, 2, 4), (80, 2, 8))  # elements along L, across w, through h

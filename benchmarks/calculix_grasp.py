@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from trhbench import reference, spec
-from trhbench.simulate import simulate
+from trhbench.run.simulate import simulate
 
 CASES = (("rounded", 0.45, (40, 2, 4)), ("rounded", 0.45, (80, 2, 8)), ("rounded", 0.0, (40, 2, 4)),
          ("square", 0.45, (40, 2, 4)), ("square", 0.0, (40, 2, 4)))

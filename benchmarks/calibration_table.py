@@ -20,9 +20,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from trhbench import calibrate as cal  # noqa: E402
-from trhbench import results, spec  # noqa: E402
+from trhbench import spec
 from trhbench.backends import registry  # noqa: E402
+from trhbench.run import results  # noqa: E402
+from trhbench.studies import calibrate as cal  # noqa: E402
 
 SCENARIO = "underwater_release"
 PARAMS = {"finger.youngs_modulus": (1e6, 1e7), "environment.drag_coefficient": (0.1, 10.0)}  # E TPU range x2 each way; C_D 0.1-10
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     scenario = spec.load(SCENARIO)
     target = cal.target_from_reference(scenario)
-    from trhbench.runner import reference_for
+    from trhbench.run.runner import reference_for
 
     ref_error = reference_for(scenario)["dynamic"].get("error_deg")
     rows = [row(b, target, args.budget) for b in (args.backend or list(registry.BUILTIN))]

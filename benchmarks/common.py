@@ -1,4 +1,4 @@
-"""Pieces the convergence benchmarks share: run a backend through trhbench.simulate, score it, format numbers.
+"""Pieces the convergence benchmarks share: run a backend through trhbench.run.simulate, score it, format numbers.
 
 Clock: the Trace's perf_counter times (setup = build, wall = inside advance only).
 """
@@ -9,7 +9,8 @@ import time
 
 import numpy as np
 
-from trhbench.simulate import Session, output_times
+from trhbench.run.simulate import Session
+from trhbench.spec import output_times
 
 
 def session(name: str, sc, settings: dict, cls=None) -> Session:

@@ -8,10 +8,11 @@ from __future__ import annotations
 import math
 import time
 
-from trhbench import model, spec
+from trhbench import spec
 from trhbench.backends import registry
 from trhbench.backends.base import Unsupported
-from trhbench.simulate import Session, simulate
+from trhbench.reference import model
+from trhbench.run.simulate import Session, simulate
 
 SHAPES = ((10, 1, 1), (20, 1, 2), (40, 1, 2), (40, 1, 4), (40, 2, 4), (80, 1, 4), (40, 1, 6))
 STEPS = (1e-3, 2e-3, 5e-3, 1e-2, 2e-2)

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from trhbench import dynamic, model, spec
+from trhbench import spec
+from trhbench.reference import dynamic, model
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("fold_inflation", "underwater_drag")
@@ -124,7 +125,7 @@ def engine_table(scenario) -> None:
 
 
 def closed_form_checks() -> None:
-    """The tests' closed-form checks with their measured relative deviations (tests/test_dynamic.py)."""
+    """The tests' closed-form checks with their measured relative deviations (tests/reference/test_dynamic.py)."""
     sys.path.insert(0, str(ROOT / "tests"))
     import test_dynamic as td
     from conftest import moment_scenario

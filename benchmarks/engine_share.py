@@ -14,7 +14,8 @@ import sys
 import time
 
 from trhbench.backends.base import Unsupported
-from trhbench.simulate import Session, output_times
+from trhbench.run.simulate import Session
+from trhbench.spec import output_times
 
 # fast enough to run 3 times: the best of them against the noise of the shared cores
 REPEATED = ("mujoco_rod", "mujoco_chain", "pybullet_chain", "pymunk", "pyelastica", "exudyn_beam")

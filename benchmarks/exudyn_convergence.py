@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python benchmarks/exudyn_convergence.py   (about five minutes on 2 shared cores)
 
-Measures, against the analytic reference (trhbench.model):
+Measures, against the analytic reference (trhbench.reference.model):
 - tip angle and curvature profile vs number of elements (4-64) for both element types, on the
   uniform-moment arc (kappa = M / EI) and on fold_inflation (elastica with gravity), static solver;
 - fold_inflation with the dynamic solver vs number of elements (error at t = duration, cost);
@@ -19,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from trhbench import model, spec
+from trhbench import spec
 from trhbench.backends import registry
-from trhbench.simulate import Session, output_times
+from trhbench.reference import model
+from trhbench.run.simulate import Session
+from trhbench.spec import output_times
 
 from common import write_doc
 

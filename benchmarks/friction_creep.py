@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from trhbench import reference, spec
-from trhbench.commands.common import parse_value
+from trhbench.cli.common import parse_value
 from trhbench.metrics import core, registry
-from trhbench.simulate import simulate
+from trhbench.run.simulate import simulate
 
 TIMES = (0.6, 1.0, 2.0, 3.0, 5.0)  # (seconds) sample times; the load is constant after 0.6 s
 BAND = 5.0  # [%] the force must stay this close to the reference at every hold time

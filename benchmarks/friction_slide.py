@@ -21,7 +21,7 @@ import numpy as np
 from trhbench import reference, spec
 from trhbench.backends import registry
 from trhbench.backends.base import unsupported_reason
-from trhbench.simulate import simulate
+from trhbench.run.simulate import simulate
 
 SLIDING = (1.2, 1.5)  # [s] the window where the reference slides (it starts at about 1.0 s)
 REF_TIMES = (0.4, 0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.35, 1.5)

@@ -19,9 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from trhbench import runner, spec
-from trhbench.execution import execute
-from trhbench.runner import Case, Live
+from trhbench import spec
+from trhbench.run import runner
+from trhbench.run.execution import execute
+from trhbench.run.runner import Case, Live
 
 TINY = """id = "tiny-v1"
 [actuator]
@@ -61,7 +62,7 @@ def breakdown(case: Case, launch=None) -> dict:
 
 def write_cost(records: list[dict], scenario: spec.Scenario) -> float:
     """Seconds to write results.json + .csv for these records."""
-    from trhbench import results
+    from trhbench.run import results
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

@@ -2,8 +2,8 @@
 
 The default finger (no actuator, gravity off, damping ratio 1) under a dead tip force along -z,
 ramped over three first-mode periods and held for four; each engine at its defaults, its final
-frame against the closed form (`trhbench.closed_forms.tip_loaded_cantilever`, which reproduces
-the digits of Mattiasson's Table 1 quoted for 1 ... 5: tests/test_point_loads.py). A backend that
+frame against the closed form (`trhbench.reference.closed_forms.tip_loaded_cantilever`, which reproduces
+the digits of Mattiasson's Table 1 quoted for 1 ... 5: tests/reference/test_point_loads.py). A backend that
 cannot apply a point load says `unsupported` with its reason.
 
     .venv/bin/python benchmarks/mattiasson.py [--backend NAME ...] [--out results/mattiasson.md]
@@ -16,10 +16,12 @@ import sys
 import time
 from pathlib import Path
 
-from trhbench import closed_forms, families, spec
+from trhbench import spec
 from trhbench.backends import registry
 from trhbench.backends.base import Unsupported, unsupported_reason
-from trhbench.simulate import simulate
+from trhbench.reference import closed_forms
+from trhbench.run.simulate import simulate
+from trhbench.studies import families
 
 LOADS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
 FINGER = {"length": 0.1, "width": 0.02, "thickness": 0.006, "youngs_modulus": 3e6, "damping_ratio": 1.0}

@@ -16,9 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from trhbench import model, spec
+from trhbench import spec
 from trhbench.backends import registry
-from trhbench.simulate import Session, output_times
+from trhbench.reference import model
+from trhbench.run.simulate import Session
+from trhbench.spec import output_times
 
 from common import write_doc  # benchmarks/ is the script's own folder on sys.path
 
@@ -268,7 +270,7 @@ def render(version, ref, tables, orders_text, bare, scen, phys) -> str:
 TEMPLATE = """# MuJoCo backends: `mujoco_rod` and `mujoco_chain`
 
 Measured by `benchmarks/mujoco_convergence.py` on {date} (MuJoCo {version}, {machine}, one core of a
-2-core machine shared with other jobs). Times are the wall seconds of `trhbench.simulate`'s Trace
+2-core machine shared with other jobs). Times are the wall seconds of `trhbench.run.simulate`'s Trace
 (`time.perf_counter`, setup = build, run = inside advance only), the clock the runner records; on
 the busy machine they also count the time other jobs held the core, so compare within a table.
 Reproduce with

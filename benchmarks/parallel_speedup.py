@@ -14,7 +14,7 @@ import multiprocessing
 import os
 import time
 
-from trhbench.runner import Case, run_cases
+from trhbench.run.runner import Case, run_cases
 
 BUSY_LOOPS = 30_000_000  # iterations of the ceiling's busy loop (about 1.5 s on an idle core)
 

@@ -27,9 +27,10 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from trhbench import model, spec  # noqa: E402
-from trhbench.simulate import output_times  # noqa: E402
+from trhbench import spec
 from trhbench.metrics import circle_fit  # noqa: E402
+from trhbench.reference import model  # noqa: E402
+from trhbench.spec import output_times  # noqa: E402
 
 import common  # noqa: E402  (benchmarks/common.py)
 

@@ -20,8 +20,9 @@ import tomllib
 from pathlib import Path
 
 
-from trhbench import model, spec
+from trhbench import spec
 from trhbench.backends import registry
+from trhbench.reference import model
 
 import common
 from common import errors, fmt, order, write_doc

@@ -21,8 +21,9 @@ import tomllib
 from pathlib import Path
 
 
-from trhbench import model, spec
+from trhbench import spec
 from trhbench.backends import registry
+from trhbench.reference import model
 
 import common
 from common import errors, fmt, order, write_doc
@@ -53,7 +54,7 @@ the actuator couple is applied as a negative pymunk torque.
 bias "fraction of error left after one time unit"). The backend works in scaled units — by default
 mm, g, ms, so forces come out in newtons — and sets every tolerance from a physical setting: the
 pivots' error bias from `correction_time` [s], the contact solve's allowed overlap and push-out
-from `collision_slop` [m] and `correction_time`. `tests/test_pymunk.py` runs a contact case with
+from `collision_slop` [m] and `correction_time`. `tests/backends/test_pymunk.py` runs a contact case with
 friction in (mm, g, ms) and in SI and requires the same tip angle (1e-6) and contact force (1e-5).
 
 **Chain (staggered, second order).** n joints at s_j = (j − ½) l, l = L/n, each a

@@ -1,5 +1,5 @@
 """Same mesh, every FEM engine: pybullet_fem, drake_fem, genesis_fem and CalculiX C3D4 static runs load
-the one Kuhn tetrahedral mesh of `trhbench.mesh` at each resolution, under a uniform moment with gravity off.
+the one Kuhn tetrahedral mesh of `trhbench.physics.mesh` at each resolution, under a uniform moment with gravity off.
 
 Each engine's settled tip angle is compared with the CalculiX C3D4 static solution on the same
 mesh under the same load (engine error: same elements, same nodes, same load: an end couple on a
@@ -23,8 +23,8 @@ import numpy as np
 
 from trhbench import spec
 from trhbench.backends import registry
-from trhbench.mesh import strip_tet_mesh
-from trhbench.simulate import simulate
+from trhbench.physics.mesh import strip_tet_mesh
+from trhbench.run.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 RESOLUTIONS = ((10, 1, 1), (20, 1, 2), (40, 1, 4))  # hexahedra along, across, through (6 tets each)
@@ -212,7 +212,7 @@ cores; with `.venv/bin/python` the genesis_fem columns are — ).
 
 The default finger (E 3 MPa, nu 0.45), gravity off, a constant moment M = {moment:.4g} mN·m whose
 elastica (M L / EI, a circular arc) turns the tip by θ_el = {theta} rad. Every engine loads the one
-tetrahedral mesh of `trhbench.mesh` (structured hexahedra, each cut into 6 tets around its diagonal)
+tetrahedral mesh of `trhbench.physics.mesh` (structured hexahedra, each cut into 6 tets around its diagonal)
 at each resolution: the same nodes and the same linear tetrahedra. CalculiX solves the static
 equilibrium on it with C3D4 elements (NLGEOM, the tip face a rigid body carrying M); pybullet_fem
 (Neo-Hookean, explicit) and drake_fem (linear corotated, implicit, dt 5 ms) step 0.6 s, critically

@@ -65,7 +65,7 @@ GRAVITY_CASES = {  # name: (Young's modulus [Pa], gravity z [m/s^2], moment / (E
 def job_gravity(case: str, settings: dict) -> dict:
     """Final tip sag and angle of a gravity case against the static reference (the elastica)."""
     from trhbench import reference, spec
-    from trhbench.simulate import output_times
+    from trhbench.spec import output_times
 
     E, g, m = GRAVITY_CASES[case]
     probe = spec.from_dict(tomllib.loads(GRAVITY_SPEC.format(E=E, g=g, m=0.0)))
@@ -233,7 +233,7 @@ def mpm99_step(n_particles: int):
 
 def _session(scenario, settings: dict):
     """A Session on taichi_mpm (`with _session(...) as run:`); times from its Trace (perf_counter)."""
-    from trhbench.simulate import Session
+    from trhbench.run.simulate import Session
 
     return Session(scenario, "taichi_mpm", settings, record="final")
 
@@ -275,7 +275,8 @@ def _speed(run, ti, cells: int, precision: str, steps: int) -> dict:
 def job_accuracy(kind: str, cells: int, precision: str, extra: dict) -> dict:
     """Final tip angle (and contact force) of the uniform-moment arc or of a shipped scenario against
     its reference."""
-    from trhbench import model, spec
+    from trhbench import spec
+    from trhbench.reference import model
 
     if kind == "arc":
         base = spec.from_dict(tomllib.loads(ARC_SPEC.format(m=1.0, duration=0.5)))
@@ -285,7 +286,7 @@ def job_accuracy(kind: str, cells: int, precision: str, extra: dict) -> dict:
     else:
         sc = spec.load(spec.resolve(kind))
         ref = math.degrees(model.equilibrium(sc, sc.simulation.duration).tip_angle)
-    from trhbench.simulate import output_times
+    from trhbench.spec import output_times
 
     with _session(sc, {"cells_per_thickness": cells, "precision": precision, **extra}) as run:
         for t in output_times(sc):
@@ -371,7 +372,7 @@ def contact_study(cells=(3, 4, 6)) -> list[dict]:
 def contact_section(rows: list[dict], command: str) -> list[str]:
     out = ["<!-- contact -->", "", "### Contact under refinement", "",
            f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, command `{command}`: final tip angle "
-           "and contact force against the reference (`trhbench.model.equilibrium`), at 3, 4 and 6 cells per "
+           "and contact force against the reference (`trhbench.reference.model.equilibrium`), at 3, 4 and 6 cells per "
            "thickness (4 is the default). Settings not named are the new defaults.", "",
            "| scenario | variant | tip error [%] at 3 / 4 / 6 cells | force error [%] at 3 / 4 / 6 cells |",
            "|---|---|---|---|"]

@@ -1,4 +1,4 @@
-"""trhbench's import graph, read with `ast`: no cycles, and commands sit on top of the library.
+"""trhbench's import graph, read with `ast`: the layers of LAYERS import only downward, and no cycles.
 
 Module-level imports run when a module is imported, so a cycle among them can break an import;
 imports inside functions run later, and a cycle through them still ties the layers together.
@@ -13,6 +13,24 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE_DIR = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["package-dir"]
+# The layers, lowest first: a module may import its own layer and those below it, never one above.
+# physics sits below spec: its laws read a Scenario's fields (imported only for type checking), and
+# the spec checks a flexor against eq 4 (physics.torque) when it validates one.
+LAYERS = [
+    "trhbench",             # the version, nothing else
+    "trhbench.scenarios",   # the shipped TOML files (data)
+    "trhbench.metrics",     # scoring functions of arrays, and their registry
+    "trhbench.physics",     # the seed's equations, actuation, fluid loads, obstacle geometry, meshes
+    "trhbench.spec",        # units, fields, the validated scenario
+    "trhbench.reference",   # static elastica, contact, dynamic reference, closed forms
+    "trhbench.interop",     # Abaqus/CalculiX decks, SOFA scenes, imported results
+    "trhbench.backends",    # the engines' adapters and their registry
+    "trhbench.run",         # one case (simulate, worker), many (runner), the run directory (execution)
+    "trhbench.outputs",     # records, tables, publishing, plots, viewer, compare
+    "trhbench.studies",     # sweeps, calibration, design, validation families
+    "trhbench.testing",     # the physics contract a backend is checked on
+    "trhbench.cli",         # `bench`
+]
 # Cycles through function-level imports still being taken apart, each with why (empty when none).
 KNOWN_CYCLES: dict[frozenset, str] = {}
 
@@ -120,22 +138,35 @@ def test_known_cycles_are_still_there():
         " <-> ".join(sorted(c)) for c in set(KNOWN_CYCLES) - present)
 
 
-def test_library_modules_do_not_import_commands():
+def layer(module: str) -> int:
+    """The index in LAYERS of the layer that `module` belongs to (the longest matching package)."""
+    matches = [i for i, name in enumerate(LAYERS) if module == name or (name != "trhbench" and module.startswith(name + "."))]
+    assert matches, f"{module} is in no layer: add its package to LAYERS"
+    return max(matches, key=lambda i: len(LAYERS[i]))
+
+
+def test_every_module_is_in_a_layer_and_every_layer_is_a_package():
+    for module in MODULES:
+        layer(module)
+    assert set(LAYERS) <= set(MODULES), set(LAYERS) - set(MODULES)
+
+
+def test_imports_point_down_the_layers():
     top, late = import_graph()
-    library = [m for m in MODULES if not m.startswith("trhbench.commands") and m != "trhbench.cli"]
-    wrong = [f"{m} -> {t}" for m in library for t in sorted(top[m] | late[m]) if t.startswith("trhbench.commands")]
-    assert not wrong, "library modules import command modules:\n  " + "\n  ".join(wrong)
+    upward = [f"{m} -> {t}{'' if t in top[m] else ' (in a function)'}"
+              for m in sorted(MODULES) for t in sorted(top[m] | late[m]) if layer(t) > layer(m)]
+    assert not upward, "imports that point up the layers:\n  " + "\n  ".join(upward)
 
 
 def test_spec_imports_no_backend_at_import_time():
     """Loading a scenario module pulls in no backend; backend settings reach the registry lazily."""
     top, late = import_graph()
-    assert not [t for t in top["trhbench.spec"] if t.startswith("trhbench.backends")]
-    assert {t for t in late["trhbench.spec"] if t.startswith("trhbench.backends")} <= {"trhbench.backends.registry"}
+    assert not [t for t in top["trhbench.spec"] | late["trhbench.spec"] if t.startswith("trhbench.backends")]
 
 
 def test_the_graph_sees_known_edges():
     """Guard against a parser that finds nothing: a few imports that certainly exist."""
     top, _ = import_graph()
     assert "trhbench.spec" in top["trhbench.backends.base"]
-    assert "trhbench.fields" in top["trhbench.spec"]
+    assert "trhbench.spec.fields" in top["trhbench.spec"]
+    assert "trhbench.run.simulate" in top["trhbench.run.worker"]

@@ -1,10 +1,10 @@
-"""Structure: `trhbench.simulate` is the only build -> advance -> observe loop in the tree."""
+"""Structure: `trhbench.run.simulate` is the only build -> advance -> observe loop in the tree."""
 import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NEEDLE = "." + "advance("  # spelt in two so that this file does not match itself
-ALLOWED = {ROOT / "trhbench" / "simulate.py"} | set((ROOT / "backends").glob("*.py"))
+ALLOWED = {ROOT / "trhbench" / "run" / "simulate.py"} | set((ROOT / "backends").glob("*.py"))
 
 
 def python_files():
@@ -18,4 +18,4 @@ def python_files():
 def test_only_simulate_and_backends_call_advance():
     callers = [str(p.relative_to(ROOT)) for p in python_files()
                if p not in ALLOWED and NEEDLE in p.read_text(encoding="utf-8", errors="replace")]
-    assert not callers, f"drive backends through trhbench.simulate (simulate or Session), not advance(): {callers}"
+    assert not callers, f"drive backends through trhbench.run.simulate (simulate or Session), not advance(): {callers}"

@@ -1,0 +1,40 @@
+"""Helpers that several test files share (fixtures live in conftest.py)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+
+
+def pythonpath(test_file) -> str:
+    """PYTHONPATH for a subprocess of a test: the test's own folder and tests/ (fake_backends)."""
+    return os.pathsep.join(dict.fromkeys([str(Path(test_file).resolve().parent), str(TESTS)]))
+
+
+def started_with_a_record(args: list, out, env=None, wait_s: float = 120):
+    """`python -m trhbench.cli ARGS --out OUT` started, returned once its journal holds a finished
+    case (or after wait_s [s]), so that a test can interrupt it with some work done."""
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "trhbench.cli", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    journal = Path(out) / "records.partial.jsonl"
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 1):
+        time.sleep(0.02)
+    return proc
+
+
+def observed(frame: dict):
+    """A Trace frame as an Observation of numpy arrays (what the engine reported at that time)."""
+    import numpy as np
+
+    from trhbench.backends.base import Observation
+
+    arr = lambda key: None if frame.get(key) is None else np.asarray(frame[key], float)
+    return Observation(arr("s_m"), arr("x_m"), arr("z_m"), frame["tip_angle_rad"], arr("contact_force_n"),
+                       arr("curvature_s_m"), arr("curvature_1pm"))

@@ -1,0 +1,98 @@
+"""Report plots: one PNG per expected kind, written by `bench report`, robust to non-ok records."""
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from trhbench import cli  # noqa: E402
+from trhbench.backends import registry  # noqa: E402
+from trhbench.outputs import plots
+from trhbench.run import results
+
+SCENARIOS = {
+    "free": """
+id = "plot_free-v1"
+[actuator]
+model = "constant_moment"
+moment = { times = [0.0, 0.2], values = ["0 mN*m", "15 mN*m"] }
+[environment]
+gravity = [0, 0, 0]
+[simulation]
+duration = "0.3 s"
+output_interval = "20 ms"
+""",
+    "cube": """
+id = "plot_cube-v1"
+[actuator]
+model = "flexor"
+pressure = { times = [0.0, 0.2], values = ["0 kPa", "40 kPa"] }
+[[obstacles]]
+size = ["40 mm", "40 mm", "40 mm"]
+position = ["45 mm", "0 mm", "-90 mm"]
+[simulation]
+duration = "0.3 s"
+output_interval = "20 ms"
+""",
+}
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """analytic and lagrangian on a free and a contact scenario (lagrangian is unsupported there)."""
+    tmp = tmp_path_factory.mktemp("plots")
+    args = ["run", "--backend", "analytic", "--backend", "lagrangian", "--quick", "--workers", "2",
+            "--out", str(tmp / "run")]
+    for name, text in SCENARIOS.items():
+        (tmp / f"{name}.toml").write_text(text)
+        args += ["--scenario", str(tmp / f"{name}.toml")]
+    assert cli.main(args) == 0
+    return tmp / "run"
+
+
+def _assert_pngs(paths, names):
+    assert sorted(p.name for p in paths) == sorted(names)
+    for p in paths:
+        data = p.read_bytes()
+        assert data.startswith(PNG) and len(data) > 5000, p
+
+
+def test_report_writes_one_plot_per_kind(run_dir):
+    doc = results.read(run_dir)
+    assert {r["status"] for r in doc["records"]} == {"ok", "unsupported"}
+    assert cli.main(["report", str(run_dir)]) == 0
+    # the free case has a dynamic reference (a trajectory-error plot); the cube's contact has none in time
+    expected = ["shape_plot_free.png", "tip_angle_plot_free.png", "trajectory_error_plot_free.png",
+                "shape_plot_cube.png", "tip_angle_plot_cube.png", "contact_force_plot_cube.png", "error_vs_rtf.png"]
+    _assert_pngs(sorted((run_dir / "plots").glob("*.png")), expected)
+    assert (run_dir / "report.md").exists()
+
+
+def test_records_without_results_do_not_break_plots(run_dir, tmp_path):
+    doc = copy.deepcopy(results.read(run_dir))
+    for r in doc["records"]:
+        r.update(status="failed", message="worker died", metrics={}, series={}, shape=None, frames=None)
+    for key in [k for k in doc["references"] if k.startswith("plot_free-v1")]:
+        doc["references"][key] = {"problem": "no reference here"}
+    paths = plots.write_all(doc, tmp_path)
+    assert len(paths) == 6 and all(p.stat().st_size > 0 for p in paths)
+
+
+def test_moved_run_without_spec_files_still_plots(run_dir, tmp_path):
+    doc = copy.deepcopy(results.read(run_dir))
+    for r in doc["records"]:
+        r["spec_source"] = str(tmp_path / "gone.toml")
+    names = [p.name for p in plots.write_all(doc, tmp_path)]
+    assert "contact_force_plot_cube.png" in names, "the reference's contact still marks a contact scenario"
+    assert "contact_force_plot_free.png" not in names
+
+
+def test_palette_is_stable_and_distinct():
+    everyone = plots.palette(list(registry.BACKENDS))
+    assert len(set(everyone.values())) == len(everyone), "registered backends need distinct colours"
+    alone = plots.palette(["mujoco_rod", "my_plugin"])
+    assert alone["mujoco_rod"] == everyone["mujoco_rod"], "a backend keeps its colour whatever else ran"
+    assert alone["my_plugin"] not in (alone["mujoco_rod"], plots.REFERENCE_COLOR)

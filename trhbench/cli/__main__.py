@@ -1,0 +1,6 @@
+"""`python -m trhbench.cli ...` is `bench ...`."""
+import sys
+
+from trhbench.cli import main
+
+sys.exit(main())

@@ -1,0 +1,66 @@
+"""`bench design SCENARIO --force N | --tip-angle DEG [--depth D --medium M --supply S] [--backend B ...]`:
+the supply pressure giving a target on the static reference, and each engine's answer beside it."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from trhbench import spec
+from trhbench.backends import registry
+from trhbench.cli.common import UsageError, command_line, parse_value
+from trhbench.run import results
+from trhbench.spec import units
+from trhbench.studies import design
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("design", help="find the supply pressure that gives a target tip angle or contact force")
+    p.add_argument("scenario", metavar="NAME|FILE")
+    goal = p.add_mutually_exclusive_group(required=True)
+    goal.add_argument("--force", type=float, metavar="N", help="target net contact force on the obstacles [N]")
+    goal.add_argument("--tip-angle", type=float, metavar="DEG", help="target final tip angle [deg]")
+    p.add_argument("--depth", metavar="D", help="clamp depth, e.g. 10 or \"10 m\" (default: the scenario's)")
+    p.add_argument("--medium", choices=spec.ENVIRONMENT["medium"].choices, help="surrounding fluid (default: the scenario's)")
+    p.add_argument("--supply", choices=spec.ACTUATOR["supply"].choices, help="pneumatic or hydraulic line (default: the scenario's)")
+    p.add_argument("--backend", action="append", default=[], metavar="NAME|all",
+                   help="verify on this backend (repeat; 'all' for every registered one)")
+    p.add_argument("--quick", action="store_true", help="the backends' quick settings")
+    p.add_argument("--secant-budget", type=float, default=10.0, metavar="S",
+                   help="run the secant for engines whose one simulation takes at most S seconds (default 10)")
+    p.add_argument("--tol", type=float, metavar="X", help="accepted |engine - target| of the secant (default 1 %% of the target)")
+    p.add_argument("--out", metavar="FILE.json", help="also write the design as JSON")
+
+
+def backends_of(items: list[str]) -> list[str]:
+    """The --backend names ('all' expands to every registered backend), checked."""
+    names = [b for item in items for b in (registry.BACKENDS if item == "all" else [item])]
+    unknown = [b for b in names if b not in registry.BACKENDS]
+    if unknown:
+        raise UsageError(f"--backend {', '.join(unknown)}: expected 'all' or one of {', '.join(registry.BACKENDS)}")
+    return list(dict.fromkeys(names))
+
+
+def depth_of(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        return units.to_si(parse_value(text), units.LENGTH)
+    except units.UnitError as exc:
+        raise UsageError(f"--depth {text!r}: {exc}") from None
+
+
+def main(args) -> int:
+    quantity, target = ("contact_force_n", args.force) if args.force is not None else ("tip_angle_deg", args.tip_angle)
+    try:
+        result = design.design(args.scenario, quantity, target, depth=depth_of(args.depth), medium=args.medium,
+                               supply=args.supply, backends=backends_of(args.backend), quick=args.quick,
+                               secant_budget_s=args.secant_budget, tol=args.tol,
+                               progress=lambda line: print(line, file=sys.stderr, flush=True))
+    except (UsageError, design.DesignError, spec.SpecError, ValueError, OSError) as exc:
+        print(str(exc).splitlines()[0] if str(exc) else type(exc).__name__, file=sys.stderr)
+        return 2
+    print("\n".join(design.summary_lines(result)))
+    if args.out:
+        results.atomic_write(Path(args.out), results.dumps({**result.to_dict(), "command": command_line()}, indent=1))
+        print(f"wrote {args.out}", file=sys.stderr)
+    return 0

@@ -1,1 +1,0 @@
-"""One module per `bench` subcommand, each with `add_parser(subparsers)` and `main(args)`."""
