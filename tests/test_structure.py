@@ -1,5 +1,6 @@
 """Structure: `trhbench.run.simulate` is the only build -> advance -> observe loop in the tree."""
 import os
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,3 +20,11 @@ def test_only_simulate_and_backends_call_advance():
     callers = [str(p.relative_to(ROOT)) for p in python_files()
                if p not in ALLOWED and NEEDLE in p.read_text(encoding="utf-8", errors="replace")]
     assert not callers, f"drive backends through trhbench.run.simulate (simulate or Session), not advance(): {callers}"
+
+
+def test_no_test_imports_conftest():
+    """conftest.py holds fixtures, which pytest injects; shared helpers live in tests/helpers.py or
+    trhbench.testing, where an import means one thing whichever folder the test sits in."""
+    importers = [str(p.relative_to(ROOT)) for p in (ROOT / "tests").rglob("*.py")
+                 if re.search(r"^\s*(from conftest import|import conftest)", p.read_text(encoding="utf-8"), re.M)]
+    assert not importers, importers

@@ -142,7 +142,7 @@ def test_knife_edge_prop_carries_the_reaction_less_the_friction_couple(h_mm, mu)
     T = mu N on the finger points along +x at h / 2 under the centreline, a couple h T / 2 against M.
     Small deflection: N = 3 (M - h T / 2) / (2 a), i.e. N = 3 M / (2 a) / (1 + 3 mu h / (4 a)).
     """
-    from conftest import make
+    from trhbench.testing.scenarios import make
 
     length, a, h = 0.08, 0.078, h_mm * 1e-3
     probe = make(f'[finger]\nthickness = "{h_mm} mm"\n[actuator]\nmodel = "constant_moment"\nmoment = "0 N*m"\n')
