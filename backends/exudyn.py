@@ -17,6 +17,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.kernels import compiled
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -562,7 +563,8 @@ class FluidLoads:
         self.munk = bool(self.added.any())
         self.k_drag = physics.drag_factor(scenario)
         self.normal = np.zeros((s.size, 3))  # per node: n_x, n_y, |r'| (1 for beam2d)
-        self.kernels = _compiled(_fluid_normals, _fluid_force, _fluid_blocks)  # None: the NumPy paths below
+        kernels = tuple(map(compiled, (_fluid_normals, _fluid_force, _fluid_blocks)))
+        self.kernels = None if None in kernels else kernels  # None: the NumPy paths below
         if self.kernels:  # compiled (or loaded from numba's cache) now: ~0.1 s each, else stepping time
             self.force(None, 0.0, 0, self.ref * 0, self.ref * 0)
             self._blocks(self.ref * 0, self.ref * 0, self.added, 1.0, 1.0, False)
@@ -708,15 +710,6 @@ def _fluid_blocks(q_t, normal, weight, factor, scale, per_node, by_speed, out):
         w = scale * (factor * abs(q_t[b] * nx + q_t[b + 1] * ny) * weight[i]) if by_speed else weight[i]
         out[b, b], out[b, b + 1] = w * nx * nx, w * nx * ny
         out[b + 1, b], out[b + 1, b + 1] = w * ny * nx, w * ny * ny
-
-
-def _compiled(*functions):
-    """`functions` compiled with numba (cached on disk), or None without numba."""
-    try:
-        import numba
-    except ImportError:
-        return None
-    return tuple(numba.njit(cache=True)(f) for f in functions)
 
 
 def _rotary_inertia(finger) -> float:

@@ -31,6 +31,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.kernels import compiled
 from trhbench.physics.mesh import strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
 from trhbench.reference import model
 from trhbench.spec import units
@@ -164,15 +165,6 @@ def _fluid_torques(q, v, moment, lengths, weight_lever, drag_factor, added_mass,
     tau[:] = load - k * (q + dt * v_end) - c * v_end - added @ (v_end - v) / dt
 
 
-def _compiled(function):
-    """`function` compiled with numba (cached on disk), or None without numba (numpy paths)."""
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba.njit(cache=True)(function)
-
-
 class ChainKinematics:
     """Planar kinematics of the midpoint-jointed chain; points of the x–z plane as complex x + i z.
 
@@ -286,10 +278,10 @@ class PybulletChain(Backend):
         self.refresh_squared = self.settings["inertia_refresh"] ** 2
         self._refresh_inertia()
         self.tau = np.zeros(n)
-        self.air_kernel = None if self.fluid else _compiled(_air_torques)
+        self.air_kernel = None if self.fluid else compiled(_air_torques)
         if self.air_kernel is not None:  # compile (or load from the cache) inside the timed setup
             self.air_kernel(*self._air_args(0.0), self.tau.copy(), *self._held_args())
-        self.fluid_kernel = _compiled(_fluid_torques) if self.fluid else None
+        self.fluid_kernel = compiled(_fluid_torques) if self.fluid else None
         if self.fluid_kernel is not None:
             self.fluid_kernel(*self._fluid_args(0.0), self.tau.copy())
         self.notes.append(f"chain of {n} joints at the link midpoints (first half link clamped), "

@@ -30,6 +30,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.kernels import compiled
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -241,7 +242,7 @@ class FingerLoads:
         self.k_drag = physics.drag_factor(sc) if self.fluid else 0.0
         self.normal = np.zeros_like(rod.velocity_collection)  # (3, n + 1) face normals of this step's nodes
         if self.fluid:
-            self.fluid_forces, self.fluid_rates = _compiled(_fluid_forces), _compiled(_fluid_rates)
+            self.fluid_forces, self.fluid_rates = compiled(_fluid_forces), compiled(_fluid_rates)
             self._load_kernels(rod)
 
     def _load_kernels(self, rod) -> None:
@@ -505,13 +506,6 @@ def _fluid_rates(vel, v_before, normal, added_ratio):
         vel[0, j] -= nx * s
         vel[1, j] -= ny * s
         vel[2, j] -= nz * s
-
-
-def _compiled(function):
-    """`function` compiled with numba (PyElastica's own dependency), cached on disk."""
-    import numba
-
-    return numba.njit(cache=True)(function)
 
 
 def _elastica_classes(ea):

@@ -28,6 +28,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.kernels import compiled
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
@@ -249,15 +250,6 @@ def _fluid_loads(state, links, gauss, scale, loads, load_cols):
         loads[k, load_cols[0]], loads[k, load_cols[1]], loads[k, load_cols[2]] = fx, fy, torque
 
 
-def _compiled(function):
-    """`function` compiled with numba (cached on disk), or None without numba (numpy paths)."""
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba.njit(cache=True)(function)
-
-
 class JointSpace:
     """Implicit Kelvin–Voigt damping, normal added mass and contact of the chain, in joint rates.
 
@@ -283,7 +275,7 @@ class JointSpace:
             self.rotary = self.rotary + self.rot_added
         self.damping = np.diag(damping * dt)
         self.qd = np.zeros(n)
-        self.kernel = _compiled(_joint_kernel)
+        self.kernel = compiled(_joint_kernel)
         links = np.vstack([mass, self.half, inertia, damping * dt, np.zeros(n) if added is None else added[0]])
         self.kernel_args = (links, self.rotary, np.zeros((n, n)) if added is None else self.rot_added)
         self.slop, self.bias = slop, bias  # contact overlap allowed; fraction of the rest pushed out per step
@@ -527,7 +519,7 @@ class PymunkChain(Backend):
         self.fluid_links = np.vstack([self.lengths / 2, self.weight.T, self.ma_links, self.lengths / u.L])
         self.fluid_scale = np.array([self.drag_k, u.L, u.T, u.force, u.torque, 0.0])  # the last: this step's moment
         self.gauss = np.array(GAUSS)
-        self.fluid_kernel = _compiled(_fluid_loads)
+        self.fluid_kernel = compiled(_fluid_loads)
         self.notes.append("weight minus buoyancy and quadratic normal drag (3-point Gauss per link) as "
                           "per-link forces; added mass normal to the strip, implicit in joint space, "
                           "its velocity terms (convective normal acceleration, gyroscopic, Munk) as forces")
@@ -605,7 +597,7 @@ class PymunkChain(Backend):
         self.cols, self.vel_cols, self.load_cols = np.array(self.cols), np.array(self.vel_cols), np.array(self.load_cols)
         if self.fluid and self.fluid_kernel is not None:  # compile (or load) inside the timed setup
             self.fluid_kernel(self.state, self.fluid_links, self.gauss, self.fluid_scale, self.loads.copy(), self.load_cols)
-        self.reader = _compiled(_read_closed)
+        self.reader = compiled(_read_closed)
         if self.reader is not None:  # compile (or load) inside the timed setup, on a copy of the state
             probe = np.zeros((self.n + 1, max(self.cols) + 1))
             probe[: self.n, self.cols[0]] = self.state[:, 0]
