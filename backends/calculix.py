@@ -7,27 +7,20 @@ the displacements and the obstacles' reactions are read back from the .dat file.
 from __future__ import annotations
 
 import math
-import os
-import re
 import shutil
-import subprocess
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from trhbench.backends.base import Backend, Observation
-from trhbench.interop import abaqus
+from trhbench.interop import abaqus, ccx
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
 
 MAX_STEP = 0.5  # (rad) largest secant correction of a tip rotation, against overshoot past a fold
-_BLOCK = re.compile(r"^\s*(displacements|forces|total force) \S+ for set (\S+) and time\s+(\S+)", re.M)
-
-
 class CalculixSolid(Backend):
     """3-D solid finger in CalculiX: one static step per solve time, the moment iterated on theta."""
 
@@ -61,15 +54,12 @@ class CalculixSolid(Backend):
     @classmethod
     def missing(cls) -> list[str]:
         """What this backend needs that is not installed (empty when it can run)."""
-        return [] if shutil.which("ccx") else ["ccx executable (apt-get install calculix-ccx)"]
+        return [] if ccx.installed() else ["ccx executable (apt-get install calculix-ccx)"]
 
     @classmethod
     def version(cls) -> str:
-        if cls.missing():
-            return "ccx not installed"
-        out = subprocess.run(["ccx", "-v"], capture_output=True, text=True, timeout=30).stdout
-        found = re.search(r"Version\s+(\S+)", out)
-        return f"CalculiX {found.group(1) if found else 'unknown'}"
+        found = ccx.version()
+        return "ccx not installed" if found is None else f"CalculiX {found}"
 
     def build(self) -> None:
         if self.missing():
@@ -195,23 +185,15 @@ class CalculixSolid(Backend):
         moments about +y [N*m] at the tip, shape (steps,)."""
         opts = {**self.settings, "dialect": "calculix", "control": "rotation"}
         lines, ids = abaqus.deck_lines(self.scenario, self.mesh, rotations, opts)
-        (self.workdir / "finger.inp").write_text("\n".join(lines) + "\n", encoding="ascii")
-        env = {**os.environ, "OMP_NUM_THREADS": str(self.settings["threads"])}
-        start = time.perf_counter()
-        try:
-            proc = subprocess.run(["ccx", "-i", "finger"], cwd=self.workdir, capture_output=True, text=True,
-                                  env=env, timeout=self.settings["timeout"])
-        except subprocess.TimeoutExpired:
-            raise RuntimeError(f"ccx ran past its timeout of {self.settings['timeout']:g} s") from None
-        finally:
-            spent = time.perf_counter() - start
-            self.ccx_seconds += spent
-            self.engine.s += spent  # the ccx process is the engine; deck writing and .dat parsing are adapter
-            self.ccx_runs += 1
-        self.steps += _increments(self.workdir / "finger.sta")
+        self.ccx_runs += 1
+        proc, spent = ccx.run("\n".join(lines) + "\n", self.workdir, threads=self.settings["threads"],
+                              timeout=self.settings["timeout"])
+        self.ccx_seconds += spent
+        self.engine.s += spent  # the ccx process is the engine; deck writing and .dat parsing are adapter
+        self.steps += ccx.increments(self.workdir / "finger.sta")
         result = read_dat(self.workdir / "finger.dat", len(rotations), self.mesh.n_nodes, ids)
         if result is None:
-            raise RuntimeError("ccx did not finish every step: " + _ccx_error(proc.stdout, self.workdir))
+            raise RuntimeError("ccx did not finish every step: " + ccx.errors(proc.stdout, self.workdir))
         return result
 
 
@@ -255,7 +237,7 @@ def read_dat(path: Path, n_steps: int, n_nodes: int, ids):
     """
     if not path.exists():
         return None
-    blocks = _blocks(path.read_text())
+    blocks = ccx.blocks(path.read_text())
     states, moments = [], []
     for step in range(1, n_steps + 1):
         block = blocks.get(float(step), {})
@@ -268,28 +250,3 @@ def read_dat(path: Path, n_steps: int, n_nodes: int, ids):
         states.append((disp[:, 1:4], force))
         moments.append(tip[tip[:, 0] == ids.rot_node, 2][0])
     return states, np.array(moments)
-
-
-def _blocks(text: str) -> dict:
-    """{total time: {(quantity, set): rows}} of a .dat file."""
-    heads = list(_BLOCK.finditer(text))
-    out = {}
-    for n, head in enumerate(heads):
-        body = text[head.end():heads[n + 1].start() if n + 1 < len(heads) else len(text)]
-        rows = np.array([[float(v) for v in line.split()] for line in body.splitlines() if line.strip()])
-        out.setdefault(round(float(head.group(3)), 6), {})[(head.group(1), head.group(2))] = rows
-    return out
-
-
-def _increments(sta: Path) -> int:
-    """Converged increments listed in ccx's .sta file."""
-    if not sta.exists():
-        return 0
-    rows = [line.split() for line in sta.read_text().splitlines()[2:]]
-    return sum(1 for r in rows if len(r) >= 4 and r[2].isdigit())
-
-
-def _ccx_error(stdout: str, workdir: Path) -> str:
-    errors = [line.strip() for line in stdout.splitlines() if "ERROR" in line]
-    sta = (workdir / "finger.sta").read_text().splitlines()[-3:] if (workdir / "finger.sta").exists() else []
-    return "; ".join(errors[-3:] + [" ".join(line.split()) for line in sta]) or "no output"

@@ -1,11 +1,9 @@
 """`bench validate` and its tables (trhbench.studies.families, trhbench.studies.validation), issue 28."""
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -6,7 +6,6 @@ finger) is an ordinary counter-clockwise angle. All quantities are SI.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from trhbench import __version__
 from trhbench.backends import registry
+from trhbench.interop import ccx
 from trhbench.metrics import METRIC_NAMES
 from trhbench.metrics.registry import METRICS
 from trhbench.spec import read_text_bounded
@@ -47,18 +48,6 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
-def _ccx_version() -> str | None:
-    from shutil import which
-
-    if which("ccx") is None:
-        return None
-    try:
-        out = subprocess.run(["ccx", "-v"], capture_output=True, text=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return None
-    line = out.strip().splitlines()[-1] if out.strip() else "unknown"
-    return line.replace("This is Version", "").strip()
-
 
 def manifest(command: list[str] | None = None) -> dict:
     """Where the numbers came from: versions, machine, commit, date, command."""
@@ -68,7 +57,7 @@ def manifest(command: list[str] | None = None) -> dict:
             versions[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             versions[dist] = None
-    versions["calculix"] = _ccx_version()
+    versions["calculix"] = ccx.version()
     status = _git("status", "--porcelain", "--untracked-files=no")
     return {
         "trhbench_version": __version__, "commit": _git("rev-parse", "HEAD"),
