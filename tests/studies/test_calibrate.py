@@ -94,3 +94,18 @@ def test_command_line_errors_are_one_line(capsys):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "refused by the schema" in err
     assert main(["calibrate", "underwater_release", "--backend", "mujoco_chain", "--param", "finger.nothing=1:2"]) == 2
+
+
+def test_a_backend_without_contact_force_is_never_fitted_as_zero_force():
+    """Frames without a contact force (a backend that reports none, as pybullet_fem): the sampled
+    series keeps None, as the run's records do, and a fit of the force is refused, not fitted to zeros."""
+    data, source = cal.load_raw("grasp_cube")
+    target = cal.Target(np.array([0.5, 1.0]), np.array([10.0, 20.0]), np.array([0.01, 0.02]), "target")
+    p = problem("lagrangian", [E], [(1e6, 5e6)], target, data, source, use_force=True)
+    frames = [{"t_s": t, "tip_angle_rad": 0.1 * t, "contact_force_n": None, "s_m": [0, 0.1], "x_m": [0, 0.1],
+               "z_m": [0, 0]} for t in (0.0, 0.5, 1.0)]
+    sampled = cal.Evaluator(p)._sample(frames, [3e6], 1)
+    assert sampled["contact_force_n"] is None
+    assert cal._evaluation_problem("[3000000.0]", sampled, 2) is None  # the cache keeps it as it is
+    with pytest.raises(cal.CalibrationError, match="reports no contact force"):
+        cal.Residuals(p, None).of_series(sampled)

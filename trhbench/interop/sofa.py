@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench.interop import abaqus
+from trhbench.physics.mesh import write_vtk
 from trhbench.reference import model
 from trhbench.spec import Scenario
 
@@ -49,14 +50,6 @@ def _faces(mesh: abaqus.FingerMesh, solid: np.ndarray, toward) -> list:
     return tris
 
 
-def _write_vtk(path: Path, points, tets) -> None:
-    lines = ["# vtk DataFile Version 2.0", "trhbench finger", "ASCII", "DATASET UNSTRUCTURED_GRID",
-             f"POINTS {len(points)} double", *(f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in points),
-             f"CELLS {len(tets)} {5 * len(tets)}", *(f"4 {a} {b} {c} {d}" for a, b, c, d in tets),
-             f"CELL_TYPES {len(tets)}", *(["10"] * len(tets))]
-    path.write_text("\n".join(lines) + "\n", encoding="ascii")
-
-
 def _write_stl(path: Path, points, tris) -> None:
     out = ["solid trhbench"]
     for tri in tris:
@@ -79,7 +72,7 @@ def write_meshes(scenario: Scenario, stem: Path) -> dict:
     walls = [(a - 1, c - 1, b - 1) for a, b, c in _faces(mesh, solid, lambda o: o is not None and hollow[o])]
     outer = [(a - 1, b - 1, c - 1) for a, b, c in _faces(mesh, solid, lambda o: o is None)]
     names = {k: f"{stem.name}_{k}.{ext}" for k, ext in (("finger", "vtk"), ("cavity", "stl"), ("surface", "stl"))}
-    _write_vtk(stem.parent / names["finger"], points, tets)
+    write_vtk(stem.parent / names["finger"], points, tets)
     _write_stl(stem.parent / names["cavity"], points, walls)
     _write_stl(stem.parent / names["surface"], points, outer)
     f = scenario.finger

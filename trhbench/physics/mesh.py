@@ -37,7 +37,7 @@ def strip_tet_mesh(length: float, width: float, thickness: float, nx: int, ny: i
     return points, tets
 
 
-def write_vtk(path: str, points: np.ndarray, tets: np.ndarray) -> None:
+def write_vtk(path, points: np.ndarray, tets: np.ndarray) -> None:
     """Legacy ASCII VTK unstructured grid of tetrahedra (cell type 10), as loadSoftBody and Drake read it."""
     lines = ["# vtk DataFile Version 2.0", "trhbench finger", "ASCII", "DATASET UNSTRUCTURED_GRID",
              f"POINTS {len(points)} double"]

@@ -287,8 +287,10 @@ class Evaluator:
 
         t = np.array([f["t_s"] for f in frames])
         angle = np.interp(self.p.target.t_s, t, tip_angle_series(frames))
-        force = [0.0 if f["contact_force_n"] is None else math.hypot(*f["contact_force_n"]) for f in frames]
-        out = {"tip_angle_deg": angle.tolist(), "contact_force_n": np.interp(self.p.target.t_s, t, force).tolist()}
+        # None, as in the run's records, where the backend reports no contact force: never a force of 0
+        reported = all(f["contact_force_n"] is not None for f in frames)
+        force = np.interp(self.p.target.t_s, t, [math.hypot(*f["contact_force_n"]) for f in frames]).tolist() if reported else None
+        out = {"tip_angle_deg": angle.tolist(), "contact_force_n": force}
         if self.progress:
             rms = float(np.sqrt(np.mean((angle - self.p.target.tip_angle_deg) ** 2)))
             self.progress(f"simulation {number}: {self._show(values)}: tip angle RMS {rms:.3g} deg")
@@ -336,6 +338,8 @@ def _evaluation_problem(key: str, entry, samples: int | None) -> str | None:
         return "expected a JSON object"
     for name in ("tip_angle_deg", "contact_force_n"):
         series = entry.get(name)
+        if name == "contact_force_n" and series is None:  # the backend reports no contact force
+            continue
         if not isinstance(series, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in series):
             return f"{name}: expected an array of numbers"
         if samples is not None and len(series) != samples:
@@ -371,6 +375,8 @@ class Residuals:
         target = self.p.target
         r = [(np.asarray(s["tip_angle_deg"]) - target.tip_angle_deg) / self.angle_scale]
         if self.p.use_force:
+            if s["contact_force_n"] is None:
+                raise CalibrationError(f"{self.p.backend} reports no contact force: fit the tip angle alone (drop --force)")
             r.append((np.asarray(s["contact_force_n"]) - target.contact_force_n) / self.force_scale)
         return np.concatenate(r)
 
@@ -452,7 +458,7 @@ def _rms(problem: Problem, series: dict) -> dict:
     """Residual RMS of the fitted run per channel [deg, N]."""
     target = problem.target
     out = {"tip_angle_deg": float(np.sqrt(np.mean((np.asarray(series["tip_angle_deg"]) - target.tip_angle_deg) ** 2)))}
-    if target.contact_force_n is not None:
+    if target.contact_force_n is not None and series["contact_force_n"] is not None:
         diff = np.asarray(series["contact_force_n"]) - target.contact_force_n
         out["contact_force_n"] = float(np.sqrt(np.mean(diff**2)))
     return out
@@ -536,7 +542,7 @@ def plot_fit(result: FitResult, path) -> Path:
     from matplotlib.figure import Figure
 
     s = result.series
-    panels = 2 if s["target_contact_force_n"] is not None else 1
+    panels = 2 if s["target_contact_force_n"] is not None and s["fitted"]["contact_force_n"] is not None else 1
     fig = Figure(figsize=(7, 3.2 * panels), layout="constrained")
     axes = fig.subplots(panels, 1, squeeze=False)[:, 0]
     channels = [("tip_angle_deg", "target_tip_angle_deg", "tip angle [deg]"),
