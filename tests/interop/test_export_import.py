@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from trhbench import spec
-from trhbench.interop import importer, sofa
+from trhbench.outputs import importer, sofa
 
 TUTORIAL_COMPONENTS = {"MeshVTKLoader", "MeshTopology", "MechanicalObject", "TetrahedronFEMForceField",
                        "UniformMass", "BoxROI", "RestShapeSpringsForceField", "SurfacePressureConstraint",

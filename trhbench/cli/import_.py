@@ -45,7 +45,7 @@ def _frames(record: dict) -> list[dict]:
 
 
 def main(args) -> int:
-    from trhbench.interop import importer
+    from trhbench.outputs import importer
 
     try:
         scenario = simulate.load(spec.resolve(args.scenario))

@@ -1,2 +1,2 @@
-"""The interop layer: the finger written for other tools and read back from them (Abaqus/CalculiX
-decks, SOFA scenes, results imported from any simulator)."""
+"""The interop layer: the finger written for other tools (Abaqus/CalculiX decks, SOFA scenes) and
+CalculiX run on them. Results of other tools come back through `trhbench.outputs.importer`."""

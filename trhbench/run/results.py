@@ -91,6 +91,22 @@ BACKEND_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,63}"
 HASH_PATTERN = r"[0-9a-f]{16}"
 
 
+def new_record(scenario, backend: str, status: str, message: str = "", *, settings: dict, quick: bool = False,
+               backend_version: str | None = None, notes: list | None = None, series: dict | None = None,
+               shape: dict | None = None) -> dict:
+    """A result record with every field of the format, metrics and frames empty until filled.
+
+    scenario : the `spec.Scenario`, or the path of one that could not be read (then no spec hash).
+    """
+    if hasattr(scenario, "spec_hash"):
+        ident = {"scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source}
+    else:
+        ident = {"scenario": str(scenario), "spec_hash": None, "spec_source": str(scenario)}
+    return {**ident, "backend": backend, "backend_version": backend_version, "settings": settings, "quick": quick,
+            "status": status, "message": message, "notes": list(notes or []), "metrics": {},
+            "series": series or {}, "shape": shape, "frames": None}
+
+
 def reference_key(scenario_id: str, spec_hash: str) -> str:
     """Key of a reference in results.json: one per (id, spec_hash), e.g. `grasp_cube-v1@3f2a...`."""
     return f"{scenario_id}@{spec_hash}"

@@ -653,23 +653,17 @@ def _lost_record(case: Case, message: str) -> dict:
     """A failed record for a case whose scenario or worker could not be reached."""
     try:
         scenario = spec.load(case.scenario)
-        ident = {"scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source}
-    except Exception:
-        ident = {"scenario": str(case.scenario), "spec_hash": None, "spec_source": str(case.scenario)}
-    return {**ident, "backend": case.backend, "backend_version": None, "settings": resolved_settings(case),
-            "quick": case.quick, "status": "failed", "message": message, "notes": [], "metrics": {},
-            "series": {}, "shape": None, "frames": None}
+    except Exception:  # unreadable now: the record names its path
+        scenario = case.scenario
+    return results.new_record(scenario, case.backend, "failed", message, settings=resolved_settings(case),
+                              quick=case.quick)
 
 
 def record(scenario: spec.Scenario, case: Case, raw: dict, ref: dict | None = None) -> dict:
     """The result record of a case from its raw trace dict and the scenario's reference dict."""
-    record = {
-        "scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source,
-        "backend": case.backend, "backend_version": raw.get("backend_version"),
-        "settings": raw.get("settings") or resolved_settings(case, scenario), "quick": case.quick,
-        "status": raw["status"], "message": raw.get("message", ""), "notes": raw.get("notes", []),
-        "metrics": {}, "series": {}, "shape": None, "frames": None,
-    }
+    record = results.new_record(scenario, case.backend, raw["status"], raw.get("message", ""),
+                                settings=raw.get("settings") or resolved_settings(case, scenario), quick=case.quick,
+                                backend_version=raw.get("backend_version"), notes=raw.get("notes", []))
     for key in ("stderr_tail", "process_s"):
         if key in raw:
             record[key] = raw[key]

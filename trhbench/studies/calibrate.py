@@ -191,7 +191,7 @@ def target_from_run(run_dir, scenario: spec.Scenario, backend: str | None = None
 
 def target_from_csv(path, scenario_name) -> Target:
     """An external CSV (docs/external-results.md), read as `bench import` reads it."""
-    from trhbench.interop import importer
+    from trhbench.outputs import importer
 
     try:
         record = importer.import_results(path, "other", scenario_name)[0]

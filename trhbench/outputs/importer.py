@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench import spec
+from trhbench.run import results
 
 TOOLS = ("abaqus", "sofa", "solidworks", "other")
 REQUIRED = ("pressure_pa", "tip_angle_deg", "contact_force_n")
@@ -47,15 +48,11 @@ def import_results(csv_path, tool: str, scenario_name: str, run_dir=None) -> lis
     scenario = spec.load(spec.resolve(scenario_name))
     series = _series(rows, scenario, path)
     digest = hashlib.sha256(data).hexdigest()
-    return [{
-        "scenario": scenario.id, "spec_hash": scenario.spec_hash, "spec_source": scenario.source,
-        "backend": f"external:{tool}", "quick": False, "frames": None,
-        "backend_version": rows[0].get("tool_version") or "unknown",
-        "settings": {"source_file": path.name, "sha256": digest, "tool": tool,
-                     "run_dir": str(run_dir) if run_dir is not None else None},
-        "status": "ok", "message": f"imported {len(rows)} rows from {path.name}", "metrics": {},
-        "series": series, "shape": _shape(rows[-1], path), "notes": [NOTE],
-    }]
+    settings = {"source_file": path.name, "sha256": digest, "tool": tool,
+                "run_dir": str(run_dir) if run_dir is not None else None}
+    return [results.new_record(scenario, f"external:{tool}", "ok", f"imported {len(rows)} rows from {path.name}",
+                               settings=settings, backend_version=rows[0].get("tool_version") or "unknown",
+                               notes=[NOTE], series=series, shape=_shape(rows[-1], path))]
 
 
 def _read_rows(path: Path, data: bytes) -> list[dict]:
