@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from trhbench import spec
-from trhbench.outputs import importer, sofa
+from trhbench.interop import sofa
+from trhbench.outputs import importer
 
 TUTORIAL_COMPONENTS = {"MeshVTKLoader", "MeshTopology", "MechanicalObject", "TetrahedronFEMForceField",
                        "UniformMass", "BoxROI", "RestShapeSpringsForceField", "SurfacePressureConstraint",

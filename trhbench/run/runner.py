@@ -28,6 +28,7 @@ from pathlib import Path
 from trhbench import metrics, reference, spec
 from trhbench.backends import registry
 from trhbench.metrics.core import final_curvature, tip_angle_series
+from trhbench.run import results
 
 MAX_FRAMES = 60  # frames kept for the viewer, evenly spaced over the run
 MAX_POINTS = 41  # centreline points kept per viewer frame
