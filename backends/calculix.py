@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.interop import abaqus, ccx
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
@@ -33,9 +34,7 @@ class CalculixSolid(Backend):
     reports_contact_force = True
     settings_schema = {
         "element": Choice("C3D8I", "hex element: C3D8I (incompatible modes) or C3D20R", abaqus.ELEMENTS),
-        "elements_length": Integer(40, "elements along the length", ge=2, le=500),
-        "elements_width": Integer(2, "elements across the width", ge=1, le=20),
-        "elements_thickness": Integer(4, "elements through the thickness", ge=1, le=40),
+        **mesh_settings(40, 4, width=2, length_note="C3D8I or C3D20R elements, one per hexahedron", least_length=2),
         "material": Choice("linear", "linear elastic (St Venant-Kirchhoff under NLGEOM) or "
                            "compressible neo-Hookean, both from E and nu", abaqus.MATERIALS),
         "solve_times": Integer(5, "evenly spaced static solves over the duration (plus schedule knots)", ge=1, le=1000),
@@ -65,8 +64,7 @@ class CalculixSolid(Backend):
         if self.missing():
             raise RuntimeError("CalculiX is not installed: " + "; ".join(self.missing()))
         s, f = self.settings, self.scenario.finger
-        self.mesh = abaqus.finger_mesh(f, s["elements_length"], s["elements_width"],
-                                       s["elements_thickness"], s["element"])
+        self.mesh = abaqus.finger_mesh(f, *mesh_shape(s), s["element"])
         self.times = np.concatenate([[0.0], abaqus.solve_times(self.scenario, s["solve_times"])])
         self.act = model.Actuation(self.scenario)
         self.step_times, self.state_of = self._distinct_loads()

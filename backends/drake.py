@@ -20,9 +20,10 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.reference import model
 from trhbench.spec import units
-from trhbench.spec.fields import Choice, Integer, Quantity
+from trhbench.spec.fields import Choice, Quantity
 
 MATERIALS = {"linear_corotated": "kLinearCorotated", "corotated": "kCorotated", "neo_hookean": "kNeoHookean",
              "linear": "kLinear"}
@@ -55,10 +56,8 @@ class DrakeFem(Backend):
     why_not = {"models_drag": DRAG_WHY, "models_added_mass": DRAG_WHY}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 15 s a case at the defaults)
     settings_schema = {
-        "elements_length": Integer(40, "hexahedra along the length (6 tets each); see docs/backends/drake.md "
-                                   "for the locking this costs", ge=1, le=500),
-        "elements_width": Integer(1, "hexahedra across the width", ge=1, le=20),
-        "elements_thickness": Integer(4, "hexahedra through the thickness (the locking is mostly here)", ge=1, le=40),
+        **mesh_settings(40, 4, length_note="6 tets each; see docs/backends/drake.md for the locking this costs",
+                        thickness_note="the locking is mostly here"),
         "material": Choice("linear_corotated", "Drake's constitutive model", tuple(MATERIALS)),
         "dt": Quantity(5e-3, "time step of the implicit FEM/SAP step; the settled tip angle grows with dt "
                        "(+1.4 % at 5 ms, +4 % at 10 ms over 1 ms, docs/backends/drake.md)", units.TIME, gt=0),
@@ -72,16 +71,16 @@ class DrakeFem(Backend):
         return _drake_version()
 
     def build(self) -> None:
-        from trhbench.physics.mesh import finger_vtk
+        from trhbench.physics.mesh import finger_vtk, stations
 
         f = self.scenario.finger
-        self.shape = tuple(self.settings[k] for k in ("elements_length", "elements_width", "elements_thickness"))
+        self.shape = mesh_shape(self.settings)
         self.path, self.points, tets = finger_vtk(f, self.shape)
         self.dt = self.fitted_step(self.settings["dt"])  # output times fall on steps
         self.actuation = model.Actuation(self.scenario)
         self._make_diagram(f)
         self.theta, self.force = 0.0, np.zeros(3)
-        self._stations()
+        self.s, self.section = stations(self.scenario.finger.length, *self.shape)
         self._notes(len(tets))
 
     def _make_diagram(self, f) -> None:
@@ -168,12 +167,6 @@ class DrakeFem(Backend):
         ref = self.plant.deformable_model().GetReferencePositions(self.body_id).reshape(-1, 3)
         if ref.shape != self.points.shape or not np.allclose(ref, self.points, atol=1e-9):
             raise RuntimeError("Drake reordered or moved the mesh vertices")
-
-    def _stations(self) -> None:
-        """Cross-sections at the node planes x = const: their rest arclength and node indices."""
-        nx, ny, nz = self.shape
-        self.s = np.linspace(0, self.scenario.finger.length, nx + 1)
-        self.section = np.arange(self.points.shape[0]).reshape(nx + 1, (ny + 1) * (nz + 1))
 
     def _notes(self, n_tets: int) -> None:
         nx, ny, nz = self.shape

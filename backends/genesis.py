@@ -24,9 +24,10 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.reference import model
 from trhbench.spec import units
-from trhbench.spec.fields import Choice, Integer, Quantity
+from trhbench.spec.fields import Choice, Quantity
 
 INSTALL = "make genesis, or pip install -c constraints-genesis.txt -e '.[genesis]'"  # its own pins: pillow < 12
 FLOOR_M = -10.0  # (m) Genesis's FEM floor, moved far below the finger (its default z = 0 is the clamp height)
@@ -48,11 +49,8 @@ class GenesisFem(Backend):
                "reports_contact_force": CONTACT_FORCE_WHY}
     validation_subset = 5  # bench validate: the first 5 cases of each family (10-40 s a case at the defaults)
     settings_schema = {
-        "elements_length": Integer(10, "hexahedra along the length (6 tets each)", ge=1, le=500),
-        "elements_width": Integer(1, "hexahedra across the width", ge=1, le=20),
-        "elements_thickness": Integer(1, "hexahedra through the thickness; linear tets lock in bending, and "
-                                      "the explicit step shrinks with the layer: 2 costs 2x (docs/backends/genesis.md)",
-                                      ge=1, le=40),
+        **mesh_settings(10, 1, length_note="6 tets each", thickness_note="linear tets lock in bending, and the "
+                        "explicit step shrinks with the layer: 2 costs 2x (docs/backends/genesis.md)"),
         "material": Choice("stable_neohookean", "Genesis's constitutive model (its explicit solver has no "
                            "linear_corotated)", ("stable_neohookean", "linear")),
         "contact_softness": Quantity(1e-5, "Genesis's coupling length of the rigid boxes (coup_softness): the "
@@ -77,17 +75,17 @@ class GenesisFem(Backend):
         return [] if importlib.util.find_spec("genesis") else [f"the genesis extra ({INSTALL})"]
 
     def build(self) -> None:
-        from trhbench.physics.mesh import strip_tet_mesh
+        from trhbench.physics.mesh import stations, strip_tet_mesh
 
         f = self.scenario.finger
-        self.shape = tuple(self.settings[k] for k in ("elements_length", "elements_width", "elements_thickness"))
+        self.shape = mesh_shape(self.settings)
         self.points, self.tets = strip_tet_mesh(f.length, f.width, f.thickness, *self.shape)
         self.actuation = model.Actuation(self.scenario)
         self._engine_elasticity(f)
         self.dt = self.fitted_step(self.settings["cfl"] * _min_height(self.points, self.tets) / self._wave_speed(f))
         self._muscle_layout(f)
         self._make_scene(f)
-        self._stations()
+        self.s, self.section = stations(self.scenario.finger.length, *self.shape)
         self.theta = 0.0
         self._notes()
 
@@ -153,12 +151,6 @@ class GenesisFem(Backend):
         """Genesis must keep the given vertices in order: stations and the clamp are read by index."""
         if not np.allclose(self._nodes(), self.points, atol=1e-12):
             raise RuntimeError("Genesis reordered or moved the mesh vertices")
-
-    def _stations(self) -> None:
-        """Cross-sections at the node planes x = const: their rest arclength and node indices."""
-        nx, ny, nz = self.shape
-        self.s = np.linspace(0, self.scenario.finger.length, nx + 1)
-        self.section = np.arange(self.points.shape[0]).reshape(nx + 1, (ny + 1) * (nz + 1))
 
     def _notes(self) -> None:
         nx, ny, nz = self.shape

@@ -31,8 +31,9 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.backends.kernels import compiled
-from trhbench.physics.mesh import strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
+from trhbench.physics.mesh import stations, strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
@@ -584,9 +585,7 @@ class PybulletFem(Backend):
                "alone would be reduced gravity" for name in ("models_drag", "models_added_mass")}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 12 s a case at the defaults)
     settings_schema = {
-        "elements_length": Integer(20, "hexahedra along the length (6 tets each)", ge=1, le=500),
-        "elements_width": Integer(1, "hexahedra across the width", ge=1, le=20),
-        "elements_thickness": Integer(2, "hexahedra through the thickness", ge=1, le=40),
+        **mesh_settings(20, 2, length_note="6 tets each"),
         "cfl": Quantity(0.5, "time step as a multiple of h_min / c_p, the smallest element edge over the "
                         "P-wave speed (the cap's anchors diverged at 1.0 and 1.5 on 10x1x1)", units.NONE, gt=0),
         "cap_mass": Quantity(0.25, "mass of the rigid tip cap as a fraction of the finger's (tip inertia only: "
@@ -601,7 +600,7 @@ class PybulletFem(Backend):
     def build(self) -> None:
         sc = self.scenario
         f = sc.finger
-        shape = (self.settings["elements_length"], self.settings["elements_width"], self.settings["elements_thickness"])
+        shape = mesh_shape(self.settings)
         self.points, tets = strip_tet_mesh(f.length, f.width, f.thickness, *shape)
         self.actuation = model.Actuation(sc)
         h_min = min(f.length / shape[0], f.width / shape[1], f.thickness / shape[2])
@@ -620,7 +619,7 @@ class PybulletFem(Backend):
         self.theta = 0.0
         self.tip_damper = f.bending_viscosity / f.length  # [N*m*s]
         self.boxes, self.holds, self.box_mass = self._held_boxes()
-        self._stations(shape)
+        self.s, self.section = stations(self.scenario.finger.length, *shape)
         self.notes.append(f"{len(tets)} linear tets ({shape[0]}x{shape[1]}x{shape[2]} hexahedra x 6), "
                           f"{len(self.points)} nodes, dt = {self.dt:.3g} s; linear tets lock in bending "
                           "(far too stiff when coarse, more so at nu near 0.5)")
@@ -679,12 +678,6 @@ class PybulletFem(Backend):
     def _nodes_of(self, body) -> np.ndarray:
         data = self.p.getMeshData(body, -1, flags=self.p.MESH_DATA_SIMULATION_MESH, physicsClientId=self.cid)
         return np.asarray(data[1], float)
-
-    def _stations(self, shape) -> None:
-        """Cross-sections at the node planes x = const: their rest arclength and node indices."""
-        nx, ny, nz = shape
-        self.s = np.linspace(0, self.scenario.finger.length, nx + 1)
-        self.section = np.arange(self.points.shape[0]).reshape(nx + 1, (ny + 1) * (nz + 1))
 
     def advance(self, t_s: float) -> None:
         dt, p, cid, cap = self.dt, self.p, self.cid, self.cap

@@ -37,6 +37,12 @@ def strip_tet_mesh(length: float, width: float, thickness: float, nx: int, ny: i
     return points, tets
 
 
+def stations(length: float, nx: int, ny: int, nz: int) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh's cross-sections at its node planes x = const: their rest arclength s [m], shape
+    (nx + 1,), and the indices of their nodes, shape (nx + 1, (ny + 1) (nz + 1))."""
+    return np.linspace(0, length, nx + 1), np.arange((nx + 1) * (ny + 1) * (nz + 1)).reshape(nx + 1, -1)
+
+
 def write_vtk(path, points: np.ndarray, tets: np.ndarray) -> None:
     """Legacy ASCII VTK unstructured grid of tetrahedra (cell type 10), as loadSoftBody and Drake read it."""
     lines = ["# vtk DataFile Version 2.0", "trhbench finger", "ASCII", "DATASET UNSTRUCTURED_GRID",
