@@ -33,11 +33,9 @@ from trhbench.run import results
 MAX_FRAMES = 60  # frames kept for the viewer, evenly spaced over the run
 MAX_POINTS = 41  # centreline points kept per viewer frame
 # Imported once in the fork server, so a case's process starts without re-importing numpy/scipy.
-PRELOAD = ["trhbench.run.worker", "trhbench.reference.model", "trhbench.backends.base", "trhbench.run.simulate"]
-# One case, one core: threaded BLAS made 40-80-link chains 5-10x slower on a 2-core machine, and
-# parallel sweeps run cases side by side instead. Set before the fork server or a worker starts.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# (threads first: the server's NumPy, and so every forked case, starts single-threaded)
+PRELOAD = ["trhbench.run.threads", "trhbench.run.worker", "trhbench.reference.model", "trhbench.backends.base",
+           "trhbench.run.simulate"]
 AUTO_BATCH = 50  # cases per process where batching is automatic: a lost batch re-runs at most 50 alone
 POLL_S = 0.01  # (seconds) how often a batch's parent looks for the next finished case
 MEMORY_SHARE = 0.8  # of the machine's memory, split between the cases at once: the default worker limit

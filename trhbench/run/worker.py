@@ -9,10 +9,12 @@ loses none of the cases before it.
 """
 from __future__ import annotations
 
-import json
-import os
-import sys
-import traceback
+from trhbench.run import threads  # noqa: F401  (before anything imports NumPy: one BLAS thread)
+
+import json  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
+import traceback  # noqa: E402
 
 from trhbench import spec
 from trhbench.backends import registry
