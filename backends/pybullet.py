@@ -626,7 +626,7 @@ class PybulletFem(Backend):
         self.notes.append("Neo-Hookean mu = E/(2(1+nu)), lambda = E nu/((1+nu)(1-2nu)), every node the same mass; "
                           "actuator moment and bending damping c/L * theta_dot as a couple on a rigid cap anchored "
                           f"to the tip face (cap mass {self.settings['cap_mass']:g} x the finger's, weight cancelled)")
-        self.frictional = any(ob.friction > 0 for ob in sc.obstacles)
+        self.frictional = sc.frictional
         if self.frictional:
             self.notes.append(FRICTION_FORCE_UNMEASURED)
         elif self.boxes:

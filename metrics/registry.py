@@ -118,7 +118,7 @@ def _unsettled(ctx) -> str | None:
         if force_amp > max(core.SETTLE_FORCE / 100 * level, 1e-6):
             why.append(f"force ±{force_amp:.2g} N")
         creep = ctx.creep
-        if creep is not None and abs(creep) > core.SETTLE_CREEP and any(o.friction > 0 for o in ctx.scenario.obstacles):
+        if creep is not None and abs(creep) > core.SETTLE_CREEP and ctx.scenario.frictional:
             why.append(f"friction creeps {creep:+.2g} %/s")
     return ", ".join(why) or None
 

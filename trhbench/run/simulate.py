@@ -140,7 +140,7 @@ class Session:
         t0 = time.perf_counter()
         self.backend.build()
         self.trace.setup_s = time.perf_counter() - t0
-        if self.cls.friction_caveat and any(o.friction > 0 for o in self.scenario.obstacles):
+        if self.cls.friction_caveat and self.scenario.frictional:
             self.backend.notes.append(f"held friction: {self.cls.friction_caveat}")
         self.trace.backend_version = self.cls.version()  # after build: the engine's import counts as setup
         self.trace.frames.append(frame(0.0, self.backend.observe()))

@@ -255,6 +255,11 @@ class Scenario:
         """Scenario id without its version suffix."""
         return self.id.rsplit("-v", 1)[0]
 
+    @property
+    def frictional(self) -> bool:
+        """Some obstacle has Coulomb friction (friction > 0)."""
+        return any(o.friction > 0 for o in self.obstacles)
+
     def physics(self) -> dict:
         """Everything that defines the physics (not the engine settings), as plain data."""
         data = asdict(self)
