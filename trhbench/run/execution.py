@@ -28,7 +28,7 @@ from contextlib import closing, contextmanager
 from pathlib import Path
 
 from trhbench import spec
-from trhbench.run import results
+from trhbench.run import costs, results
 from trhbench.run.runner import Case, case_key, iter_cases, record_key, resolved_settings
 
 JOURNAL = "records.partial.jsonl"  # one finished record per line, removed once results.json is complete
@@ -327,7 +327,10 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
             # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
             results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
             with open(run_dir / JOURNAL, "a", encoding="utf-8") as journal:
+                started = time.monotonic()
                 complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch)
+                info["critical_path"] = critical_path([slots[i] for i in todo], time.monotonic() - started,
+                                                      workers if not scheduler else None)
             gate.close()
         except KeyboardInterrupt:  # the handler closed the gate: no second one can cut what follows
             print("\ninterrupted: keeping the finished cases", file=sys.stderr)
@@ -336,6 +339,9 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
             failure = exc
         if bar is not None:
             bar.close()
+        costs.record((cases[i], slots[i]) for i in todo if slots[i] is not None)
+        if info.get("critical_path"):
+            print(describe_critical_path(info["critical_path"]), file=sys.stderr)
         records = [r for r in slots if r is not None]
         failure = _write_results(run_dir, records, refs, others, info, complete and failure is None,
                                  len(cases), workers, scheduler, batch) or failure
@@ -345,6 +351,25 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
     if complete:
         (run_dir / JOURNAL).unlink(missing_ok=True)
     return records, complete
+
+
+def critical_path(records: list[dict | None], wall_s: float, workers: int | None) -> dict | None:
+    """How the cases' wall time [s] was spent: the slowest case's process time and its share of the
+    wall (near 1: that one case set the run's length), and how busy the workers were (None: Dask)."""
+    timed = [r for r in records if r is not None and isinstance(r.get("process_s"), (int, float))]
+    if not timed or wall_s <= 0:
+        return None
+    slowest = max(timed, key=lambda r: r["process_s"])
+    busy = sum(r["process_s"] for r in timed) / (workers * wall_s) if workers else None
+    return {"wall_s": round(wall_s, 3), "slowest_case": f"{slowest['scenario']} x {slowest['backend']}",
+            "slowest_s": round(slowest["process_s"], 3), "slowest_share": round(slowest["process_s"] / wall_s, 4),
+            "busy": None if busy is None else round(busy, 4)}
+
+
+def describe_critical_path(path: dict) -> str:
+    busy = "" if path["busy"] is None else f"; the workers were busy {path['busy']:.0%} of it"
+    return (f"cases took {path['wall_s']:.0f} s; the slowest, {path['slowest_case']}, {path['slowest_s']:.0f} s "
+            f"({path['slowest_share']:.0%} of it){busy}")
 
 
 def _references(cases, scenarios, workers, scheduler) -> dict:

@@ -91,6 +91,12 @@ BACKEND_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,63}"
 HASH_PATTERN = r"[0-9a-f]{16}"
 
 
+def cache_root() -> Path:
+    """Where trhbench keeps its caches (references, case costs): $TRHBENCH_CACHE, else ~/.cache/trhbench."""
+    root = os.environ.get("TRHBENCH_CACHE") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "trhbench"
+    return Path(root)
+
+
 def new_record(scenario, backend: str, status: str, message: str = "", *, settings: dict, quick: bool = False,
                backend_version: str | None = None, notes: list | None = None, series: dict | None = None,
                shape: dict | None = None) -> dict:

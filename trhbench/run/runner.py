@@ -28,7 +28,7 @@ from pathlib import Path
 from trhbench import metrics, reference, spec
 from trhbench.backends import registry
 from trhbench.metrics.core import final_curvature, tip_angle_series
-from trhbench.run import results
+from trhbench.run import costs, results
 
 MAX_FRAMES = 60  # frames kept for the viewer, evenly spaced over the run
 MAX_POINTS = 41  # centreline points kept per viewer frame
@@ -150,19 +150,21 @@ def iter_cases(cases: list[Case], workers: int = 1, scheduler=None, batch: int |
     batch : cases of one backend per process (1: each case alone; None: AUTO_BATCH for the backends
         that declare `batch_safe`, 1 for the others); ignored with `scheduler`
     Closing the iterator early (or an interrupt) kills the running cases and drops their records.
+    Work starts longest first, by what each case cost when it last ran (`trhbench.run.costs`).
     """
+    cost = costs.estimates(cases)
     if scheduler:
-        return _iter_dask(cases, scheduler)
-    units = batches(cases, batch, max(1, workers))
+        return _iter_dask(cases, scheduler, cost)
+    units = costs.longest_first(batches(cases, batch, max(1, workers)), cost)
     if all(len(u) == 1 for u in units):
-        return _iter_local(cases, max(1, workers))
+        return _iter_local(cases, max(1, workers), [u[0] for u in units])
     return _iter_batched(cases, units, max(1, workers))
 
 
-def _iter_local(cases: list[Case], workers: int):
+def _iter_local(cases: list[Case], workers: int, order: list[int]):
     live = Live()
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="trhbench-case")
-    futures = {pool.submit(_run_safely, case, live): i for i, case in enumerate(cases)}
+    futures = {pool.submit(_run_safely, cases[i], live): i for i in order}
     try:
         for future in as_completed(futures):
             yield futures[future], future.result()
@@ -230,13 +232,15 @@ def _run_unit(cases: list[Case], index: list[int], live: Live, done: queue.Queue
                 done.put((index[k], _lost_record(case, f"batch runner failed: {type(exc).__name__}: {exc}")))
 
 
-def _iter_dask(cases: list[Case], address: str):
+def _iter_dask(cases: list[Case], address: str, cost: list[float]):
     from distributed import Client, as_completed as dask_completed
 
     client = Client(address, set_as_default=False)
     _warn_if_daemonic(client)
-    futures = client.map(_run_safely, cases, pure=False)
-    index = {f.key: i for i, f in enumerate(futures)}
+    order = sorted(range(len(cases)), key=lambda i: -cost[i])
+    # priority: the scheduler starts the costliest first (higher runs earlier)
+    futures = [client.submit(_run_safely, cases[i], pure=False, priority=len(order) - rank) for rank, i in enumerate(order)]
+    index = {f.key: i for f, i in zip(futures, order)}
     try:
         for future in dask_completed(futures, loop=client.loop):
             i = index[future.key]
@@ -356,8 +360,7 @@ _REF_LOCKS_GUARD = threading.Lock()
 
 def cache_dir() -> Path:
     """Where computed references are kept: $TRHBENCH_CACHE, else ~/.cache/trhbench."""
-    root = os.environ.get("TRHBENCH_CACHE") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "trhbench"
-    return Path(root) / "references"
+    return results.cache_root() / "references"
 
 
 def reference_for(scenario: spec.Scenario, timeout_s: float = 600.0, live: Live | None = None) -> dict:
