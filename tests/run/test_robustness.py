@@ -111,7 +111,7 @@ def test_a_second_writer_is_refused_naming_the_holder(tiny, tmp_path, marked_env
 def test_the_lock_is_held_by_the_process_and_released_after_the_command(tiny, tmp_path):
     out = tmp_path / "run"
     assert execution.lock_run_dir(out) is True and execution.lock_run_dir(out) is False
-    other = subprocess.run([sys.executable, "-c", "import sys; from trhbench import execution\n"
+    other = subprocess.run([sys.executable, "-c", "import sys; from trhbench.run import execution\n"
                             f"execution.lock_run_dir({str(out)!r})"], capture_output=True, text=True)
     assert other.returncode == 1 and f"pid {os.getpid()}" in other.stderr
     execution.release_run_dir(out)
@@ -300,7 +300,7 @@ def test_bench_cache_verifies_and_clears(tmp_path, cache, capsys):
 
 def test_a_worker_ends_itself_after_its_timeout(marked_env):
     """Timeouts hold even after the parent is gone: the worker's own alarm ends it."""
-    code = ("from trhbench import worker\nworker.TIMEOUT_GRACE_S = 0\nworker.limit({'timeout_s': 0.3})\n"
+    code = ("from trhbench.run import worker\nworker.TIMEOUT_GRACE_S = 0\nworker.limit({'timeout_s': 0.3})\n"
             "import time\ntime.sleep(30)\n")
     started = time.monotonic()
     proc = subprocess.run([sys.executable, "-c", code], env=marked_env, timeout=30)
@@ -310,7 +310,7 @@ def test_a_worker_ends_itself_after_its_timeout(marked_env):
 def test_a_fresh_interpreter_worker_dies_with_its_parent(marked_env):
     """The death signal also holds for workers started without the fork server (Dask, no forkserver)."""
     code = ("import os, subprocess, sys, time\n"
-            "child = ('import os, time\\nfrom trhbench import worker\\n'\n"
+            "child = ('import os, time\\nfrom trhbench.run import worker\\n'\n"
             "         f'worker.limit({{\"parent_pid\": {os.getpid()}}})\\ntime.sleep(60)\\n')\n"
             "subprocess.Popen([sys.executable, '-c', child])\ntime.sleep(60)\n")
     parent = subprocess.Popen([sys.executable, "-c", code], env=marked_env)
