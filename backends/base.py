@@ -106,7 +106,8 @@ class Backend:
 
     Capabilities: True (modelled), False (not modelled: a scenario that needs it is `unsupported`,
     see `unsupported_reason`), None (not declared: the backend decides in build()). `why_not` maps a
-    capability name to the engine's reason, appended to the uniform message.
+    capability name to the engine's reason, appended to the uniform message. A `models_*` or
+    `reports_*` attribute or a `why_not` key outside DECLARED is a TypeError when the class is made.
     """
 
     requires: tuple[str, ...] = ()
@@ -139,6 +140,16 @@ class Backend:
     # the engine's measured limit on held Coulomb friction, a note on every row with a frictional
     # obstacle ("" where its held grasp keeps the reference's force: benchmarks/friction_creep.py)
     friction_caveat: str = ""
+
+    def __init_subclass__(cls, **kwargs):
+        """TypeError for a capability declared under a name the harness does not know (a misspelt
+        `models_frction = True` would otherwise be an attribute nobody reads)."""
+        super().__init_subclass__(**kwargs)
+        unknown = [name for name in vars(cls) if name.startswith(("models_", "reports_")) and name not in DECLARED]
+        unknown += [f"why_not[{name!r}]" for name in vars(cls).get("why_not", {}) if name not in DECLARED]
+        if unknown:
+            raise TypeError(f"{cls.__qualname__} declares unknown capabilities: {', '.join(unknown)}; "
+                            f"the known ones are {', '.join(DECLARED)}")
 
     def __init__(self, scenario: Scenario, settings: dict):
         self.scenario = scenario
@@ -182,6 +193,15 @@ class Backend:
         """Version of the engine behind this backend."""
         return "n/a"
 
+    @classmethod
+    def missing(cls) -> list[str]:
+        """What the machine lacks beyond the `requires` packages (a solver executable), for `bench list`."""
+        return []
+
+    def extra_metrics(self) -> dict:
+        """Backend-specific figures of a built model that join the record's metrics, {name: value}."""
+        return {}
+
     def build(self) -> None:
         """Create the model (timed as setup); raise Unsupported for physics it cannot model."""
 
@@ -208,6 +228,7 @@ CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
     "models_contact_thickness": "a contact thickness other than the finger's thickness",
     "models_point_loads": "point loads ([[loads]])",
 }
+DECLARED = ("quasi_static", *CAPABILITIES, "reports_contact_force")  # every capability a class may declare
 
 
 def needed_capabilities(cls, scenario: Scenario) -> list[str]:
@@ -246,7 +267,7 @@ def check_supported(cls, scenario: Scenario) -> None:
 
 def capability_table(classes: dict) -> str:
     """Markdown table of the declared capabilities of {name: backend class} (yes / no / -)."""
-    cols = ["quasi_static", *CAPABILITIES, "reports_contact_force"]
+    cols = DECLARED
     mark = {True: "yes", False: "no", None: "-"}
     lines = ["| backend | " + " | ".join(c.replace("models_", "").replace("_", " ") for c in cols) + " |",
              "|---" * (len(cols) + 1) + "|"]

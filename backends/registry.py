@@ -82,9 +82,8 @@ def missing(name: str) -> list[str]:
 
 def _missing_requirements(cls) -> list[str]:
     """The class's `requires` that cannot be imported, plus what its own `missing()` reports."""
-    own = getattr(cls, "missing", None)
-    found = [pkg for pkg in getattr(cls, "requires", ()) if importlib.util.find_spec(pkg) is None]
-    return found + (list(own()) if callable(own) else [])
+    found = [pkg for pkg in cls.requires if importlib.util.find_spec(pkg) is None]
+    return found + list(cls.missing())
 
 
 def distributions(name: str) -> tuple[str, ...]:

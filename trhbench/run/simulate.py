@@ -148,11 +148,11 @@ class Session:
 
     def step_to(self, t_s: float, observe: bool = True) -> dict | None:
         """Advance to t_s [s]; returns the recorded frame (None with observe=False)."""
-        e0 = getattr(self.backend, "engine_s", 0.0)  # engine time spent in build() is setup, not stepping
+        e0 = self.backend.engine_s  # engine time spent in build() is setup, not stepping
         t0 = time.perf_counter()
         self.backend.advance(float(t_s))
         self.trace.wall_s += time.perf_counter() - t0
-        self.trace.engine_s += getattr(self.backend, "engine_s", 0.0) - e0
+        self.trace.engine_s += self.backend.engine_s - e0
         self.t, self.trace.steps = float(t_s), self.backend.steps
         if not observe:
             return None
@@ -166,7 +166,7 @@ class Session:
     def close(self) -> Trace:
         """Close the engine; returns the trace with the backend's notes and extra metrics."""
         self.trace.notes = list(self.backend.notes)
-        if hasattr(self.backend, "extra_metrics") and self.trace.frames:  # only a built model has them
+        if self.trace.frames:  # only a built model has them
             try:
                 self.trace.extra_metrics = dict(self.backend.extra_metrics())
             except Exception:  # a metric the engine cannot give must not hide the case's own outcome
