@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.contract_cases import BOX_13
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
 from trhbench.spec import units
@@ -35,6 +36,15 @@ class QuasiStaticElastica(Backend):
     }
     validation_unsupported = {
         "motion_in_fluid": "quasi-static: no inertia, drag or added mass (traj RMS 13 % median on seed 1); it is the static reference, not a dynamic model",
+    }
+    contract = {
+        "arc": [dict(settings={}, scenario=dict(moment="5 mN*m", duration=0.3), tip=1e-6, shape=1e-6)],
+        # measured 1.7e-4 under 3 M / (2 L): the elastica's own departure from small deflection
+        "propped": [dict(settings={}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=1.0, interval=0.5),
+                         force=1e-3, tangential=1e-9)],
+        # refused: "friction at a box edge or corner is not modelled by the reference"
+        "propped_friction": [],
+        "unshipped": dict(settings={}),  # the reference now resolves Coulomb friction
     }
 
     @classmethod
@@ -85,6 +95,12 @@ class ConstantCurvatureLagrangian(Backend):
         "free_bending": {"tip_angle_error_pct": 7},
         "hydrostatics": {"tip_angle_error_pct": 2},
         "motion_in_fluid": {"traj_rms_error_pct": 20, "traj_max_dev_deg": 15},
+    }
+    contract = {  # dynamic: settled after 2 s
+        "arc": [dict(settings={}, scenario=dict(moment="5 mN*m", duration=2.0, interval=0.1), tip=1e-6, shape=1e-6)],
+        "propped": [],  # no contact: refused in (c)
+        "propped_friction": [],  # no contact
+        "unshipped": dict(settings={}, unsupported="no contact"),
     }
 
     @classmethod

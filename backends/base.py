@@ -96,7 +96,8 @@ def fit_step(dt_s: float, interval_s: float) -> float:
 
 class Backend:
     """Base class: subclasses set `requires`, `settings_schema`, `quick_settings`, their capabilities
-    (`models_*`, `reports_contact_force`, `quasi_static`) and override the hooks.
+    (`models_*`, `reports_contact_force`, `quasi_static`), the `contract` they claim, and override
+    the hooks.
 
     `settings` arrive parsed (SI floats) with defaults filled in. `steps` counts engine steps;
     `notes` collects modelling choices and estimates that the result must carry. `engine` (an
@@ -140,6 +141,9 @@ class Backend:
     # the engine's measured limit on held Coulomb friction, a note on every row with a frictional
     # obstacle ("" where its held grasp keeps the reference's force: benchmarks/friction_creep.py)
     friction_caveat: str = ""
+    # the physics contract the class claims, {check: [case, ...]}: the cases and bounds that
+    # trhbench.testing.check_backend runs it on (the terms: trhbench.backends.contract_cases)
+    contract: dict = {}
 
     def __init_subclass__(cls, **kwargs):
         """TypeError for a capability declared under a name the harness does not know (a misspelt

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.contract_cases import knife
 from trhbench.interop import abaqus
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
@@ -57,6 +58,22 @@ class CalculixSolid(Backend):
         "timeout": Quantity(600.0, "wall-clock limit of one ccx run", units.TIME, gt=0),
     }
     quick_settings = {"elements_length": 20, "elements_thickness": 4, "solve_times": 2}  # 2 through h lost the frictional grasp's secant
+    contract = {
+        "arc": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2, "solve_times": 1},
+                     scenario=dict(moment="15 mN*m", duration=1.0, finger=dict(poisson_ratio=0.0)),
+                     tip=0.01, tip_position=0.01)],  # nu = 0: a solid in pure bending is the beam
+        "propped": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2,
+                                   "solve_times": 1},
+                         force=0.03, tangential=0.05, contact=(0.099, 0.1),  # on the last 1 mm
+                         scenario=dict(load="weight", duration=1.0, finger=dict(poisson_ratio=0.0, tip=f'"{tip}"'),
+                                       box=(("20 mm", "40 mm", "20 mm"), ("109 mm", "0 mm", "-13 mm"))))
+                    for tip in ("square", "rounded")],
+        # measured +0.3 % at the edge's far end, |F_x| / |F_z| 0.300
+        "propped_friction": [dict(settings={"elements_length": 20, "elements_width": 2, "elements_thickness": 2,
+                                            "solve_times": 1}, force=0.03,
+                                  scenario=knife(duration=1.0, finger={"poisson_ratio": 0.0}))],
+        "unshipped": dict(quick=True),
+    }
 
     @classmethod
     def missing(cls) -> list[str]:

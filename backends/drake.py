@@ -20,6 +20,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.contract_cases import BOX_13, knife
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -66,6 +67,20 @@ class DrakeFem(Backend):
                              "its weight is cancelled)", units.NONE, gt=0),
     }
     quick_settings = {"elements_length": 8, "elements_thickness": 1}
+    contract = {
+        "arc": [],  # linear tets lock in bending (0.28-0.58 of M L / EI): test_drake checks the arc's refinement
+        # the box's top 1 um under the finger, no collision margin; measured -2.2 % under the tip couple,
+        # +7.0 % under the weight (FEM shear and locking), |F_t| / |F_z| 1.5e-5 and 2.5e-3, tip within 13 um
+        "propped": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.1, tangential=5e-3,
+                         tip_held=5e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
+                                                      box=BOX_13))
+                    for load in ("moment", "weight")],
+        # measured -2.1 % at the edge's far end (10 x 1 x 1 hexahedra: -6.4 %, locking; 40 x 1 x 4: -1.2 %),
+        # |F_x| / |F_z| 0.30, |F_y| / |F_z| 0.026 (the Kuhn mesh is not symmetric in y)
+        "propped_friction": [dict(settings={"elements_length": 20, "elements_thickness": 2}, force=0.03,
+                                  scenario=knife())],
+        "unshipped": dict(quick=True, unsupported="drag and added mass"),
+    }
 
     @classmethod
     def version(cls) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.contract_cases import SLOPE, knife, ramp
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -78,6 +79,21 @@ class ExudynBeam(Backend):
                                   "of mu N times this)", units.VELOCITY, gt=0, le=1),
     }
     quick_settings = {"n_elements": 8, "dt": 2e-3}
+    contract = {
+        "arc": [dict(settings={"element": e, "solver": s, "n_elements": 16}, tip=tol, tip_position=max(tol, 1e-3),
+                     scenario=dict(moment=ramp("12 mN*m", 0.3, 1.0), duration=1.0))
+                for e, s, tol in (("ancf", "static", 1e-4), ("beam2d", "static", 1e-4), ("ancf", "dynamic", 5e-3))],
+        # the finger rests on the box's edge at 97 mm, not on its tip (the analytic reference: -0.05339 N, and
+        # F_x / F_z 0.024 from the tilted normal); measured -0.6 % of that, -5.1 % with node spheres alone
+        "propped": [dict(settings={"solver": "static", "n_elements": 16}, force=0.01, tangential=SLOPE,
+                         contact=(0.097, 0.1),
+                         scenario=dict(load="weight", duration=0.02, interval=0.01,
+                                       box=(("20 mm", "40 mm", "20 mm"), ("107 mm", "0 mm", "-13 mm"))))],
+        # dynamic (statics has no friction); measured -1.4 % at the edge's far end, the friction couple
+        # (frictionless +0.1 %), |F_x| / |F_z| 0.316 (slipping); with node spheres alone it was -25 %
+        "propped_friction": [dict(settings={}, force=0.03, scenario=knife())],
+        "unshipped": dict(quick=True),
+    }
 
     @classmethod
     def version(cls) -> str:

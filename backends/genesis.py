@@ -62,6 +62,12 @@ class GenesisFem(Backend):
                         "(measured: 0.41 and 0.78 stable, 0.82 and 1.1 diverge)", units.NONE, gt=0, le=1),
     }
     quick_settings = {"elements_length": 8, "elements_thickness": 1}
+    contract = {
+        "arc": [],  # linear tets lock in bending: test_genesis checks the muscle moment against C3D4 on the same mesh
+        "propped": [],  # no contact force to read (Genesis keeps none): test_genesis checks that the box holds the tip
+        "propped_friction": [],  # friction on the obstacles is refused: see (c)
+        "unshipped": dict(quick=True, unsupported="fluid drag"),
+    }
 
     @classmethod
     def version(cls) -> str:

@@ -15,6 +15,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.contract_cases import BOX_13, knife
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -176,6 +177,17 @@ class MujocoRod(_Mujoco):
                              "harder friction, less slip of a held contact)", units.NONE, ge=1, le=1e6),
     }
     quick_settings = {"n_elements": 8, "dt": 4e-3}
+    contract = {
+        "arc": [dict(settings={"n_elements": 16, "dt": 4e-3}, scenario=dict(moment="20 mN*m", duration=2.0, interval=0.01),
+                     tip=0.01, tip_position=0.02, curvature=0.03)],
+        "propped": [dict(settings={"n_elements": 8}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=2.0, interval=0.01),
+                         force=0.02, tangential=6e-8)],  # 1e-9 N over the largest |F_z| the force bound admits
+        # measured -F_z -0.8 % under R at the edge's far end (the finger rests there), |F_x| / |F_z| 0.016
+        # (the tilted normal: the soft friction has crept to 0 by 1 s); +29 % every other step with the
+        # pyramidal cone (docs/backends/mujoco.md)
+        "propped_friction": [dict(settings={"n_elements": 8}, force=0.03, scenario=knife(duration=1.0))],
+        "unshipped": dict(quick=True),
+    }
     models_out_of_plane_gravity = True
     models_point_loads = True  # xfrc_applied shared linearly by the two vertices around the load
     out_of_plane = ("gravity has a y component: the 3-D rod may leave the x–z plane; the actuator couple, "
@@ -407,6 +419,15 @@ class MujocoChain(_Mujoco):
                              "harder friction, less slip of a held contact; elliptic cone only)", units.NONE, ge=1, le=1e4),
     }
     quick_settings = {"n_links": 6}
+    contract = {
+        "arc": [dict(settings={"n_links": 8}, scenario=dict(moment="20 mN*m", duration=2.0, interval=0.01),
+                     tip=1e-3, tip_position=0.02, curvature=0.01)],
+        "propped": [dict(settings={"n_links": 10}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=2.0, interval=0.01),
+                         force=0.02, tangential=6e-8)],
+        # measured +0.1 % over R at the edge's far end (the finger rests there), |F_x| / |F_z| 0.013
+        "propped_friction": [dict(settings={"n_links": 10}, force=0.03, scenario=knife(duration=1.0))],
+        "unshipped": dict(quick=True),
+    }
     models_out_of_plane_gravity = False
     models_point_loads = True  # mj_applyFT at the force's point on its link, every step
     why_not = {"models_out_of_plane_gravity": "the chain's hinges turn about y only"}

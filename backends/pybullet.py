@@ -31,6 +31,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.contract_cases import knife
 from trhbench.physics.mesh import strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
 from trhbench.reference import model
 from trhbench.spec import units
@@ -258,6 +259,17 @@ class PybulletChain(Backend):
                                     "mass matrix is recomputed [rad] (0: every step)", units.NONE, ge=0),
     }
     quick_settings = {"links": 10, "dt": 2e-3}
+    contract = {
+        "arc": [dict(settings={"links": 10, "dt": 1e-3}, scenario=dict(moment="5 mN*m", duration=0.6, zeta=1.0),
+                     tip=2e-3, shape=2e-3)],
+        "propped": [dict(settings={"links": 10, "dt": dt}, force=0.02, tangential=0.99e-3,  # 1.01e-3 R over 1.02 R
+                         scenario=dict(moment="1 mN*m", duration=0.5, zeta=1.0,
+                                       box=(("20 mm", "40 mm", "20 mm"), ("105 mm", "0 mm", "-13 mm"))))
+                    for dt in (1e-3, 2e-3)],
+        # measured +0.3 % at the edge's far end, |F_x| / |F_z| 0.16
+        "propped_friction": [dict(settings={"links": 10, "dt": 1e-3}, force=0.03, scenario=knife())],
+        "unshipped": dict(quick=True),
+    }
 
     @classmethod
     def version(cls) -> str:
@@ -601,6 +613,20 @@ class PybulletFem(Backend):
                              "its weight is cancelled)", units.NONE, gt=0),
     }
     quick_settings = {"elements_length": 5, "elements_thickness": 1}
+    contract = {
+        "arc": [],  # linear tets lock in bending: test_pybullet checks the arc and its refinement
+        # the support's top one collision margin (h / 20) under the finger; measured -5 % under the tip
+        # couple (FEM shear and locking), +5 % under the weight (Bullet's equal node masses)
+        "propped": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.1, tangential=1e-3,
+                         tip_held=1e-5, scenario=dict(load=load, moment="5 mN*m", duration=0.6, interval=0.1, zeta=1.0,
+                                                      box=(("2.5 mm", "40 mm", "20 mm"), ("100 mm", "0 mm", "-13.3 mm"))))
+                    for load in ("moment", "weight")],
+        # unsupported: with friction the held box's reading never settled (0.85-1.49 x 3M/(2L), |F_y| up to
+        # 0.12 |F_z|, measured), so the backend reports no force and its note says why
+        "propped_friction": [dict(settings={"elements_length": 10, "elements_thickness": 1}, force=0.03,
+                                  scenario=knife(), xfail="contact force unsupported with friction")],
+        "unshipped": dict(quick=True, unsupported="drag and added mass"),
+    }
 
     @classmethod
     def version(cls) -> str:

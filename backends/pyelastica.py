@@ -30,6 +30,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -79,6 +80,15 @@ class PyElasticaRod(Backend):
         "slip_velocity": Quantity(1e-3, "regularisation velocity of the tanh friction law", units.VELOCITY, gt=0),
     }
     quick_settings = {"n_elements": 10}
+    contract = {
+        "arc": [dict(settings={"n_elements": 12}, scenario=dict(moment="5 mN*m", duration=0.4, zeta=0.5),
+                     tip=3e-3, radial=3e-3)],
+        "propped": [dict(settings={"n_elements": 16}, force=0.03, tangential=SLOPE,
+                         scenario=dict(load="weight", box=BOX_8, duration=0.3, zeta=1.0))],
+        # measured -0.4 % at the edge's far end, |F_x| / |F_z| 0.014
+        "propped_friction": [dict(settings={"n_elements": 16}, force=0.03, scenario=knife())],
+        "unshipped": dict(settings={"n_elements": 8}, note="outside the finger's width"),
+    }
 
     @classmethod
     def version(cls) -> str:

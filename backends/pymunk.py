@@ -28,6 +28,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
+from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
@@ -416,6 +417,15 @@ class PymunkChain(Backend):
                                     units.TIME, gt=0),
     }
     quick_settings = {"n_links": 10, "dt": 5e-3}
+    contract = {
+        "arc": [dict(settings={"n_links": 10}, scenario=dict(moment="5 mN*m", duration=0.4, interval=0.02, zeta=1.0),
+                     tip=2e-3, radial=2e-3)],
+        "propped": [dict(settings={"n_links": 20}, force=0.03, tangential=SLOPE,
+                         scenario=dict(load="weight", box=BOX_8, duration=0.5, interval=0.02, zeta=1.0))],
+        # measured -1.6 % at the edge's far end, |F_x| / |F_z| 0.315
+        "propped_friction": [dict(settings={"n_links": 20}, force=0.03, scenario=knife())],
+        "unshipped": dict(settings={"n_links": 8, "dt": 2e-3}, note="outside the finger's width"),
+    }
 
     @classmethod
     def version(cls) -> str:

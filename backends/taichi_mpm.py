@@ -20,6 +20,7 @@ import numpy as np
 
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.contract_cases import arc_tip_moment, knife, sink_moment
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -94,6 +95,23 @@ class TaichiMpm(Backend):
                             "fluid loads matter (f32 blew up in underwater_drag)", ("auto", "f32", "f64")),
     }
     quick_settings = {"cells_per_thickness": 2, "cfl": 0.5}
+    contract = {
+        # the grid clamp smears the root over half a cell dx = h / 4: shape within dx / 2 = L / 40
+        "arc": [dict(settings={"cells_per_thickness": 4}, tip=0.025, shape=0.025,
+                     scenario=dict(finger=dict(length=0.05, thickness=0.01), zeta=0.5, duration=0.12, interval=0.01,
+                                   moment=(arc_tip_moment(math.pi / 2), 0.05)))],
+        "propped": [dict(settings={"cells_per_thickness": 3}, force=0.05, tangential=0.05,
+                         scenario=dict(finger=dict(length=0.06, thickness=0.006), zeta=0.5, duration=0.25,
+                                       interval=0.01, moment=(sink_moment(0.003), 0.05),
+                                       box=(("20 mm", "40 mm", "20 mm"), ("65 mm", "0 mm", "-13 mm"))))],
+        # point contacts at the surface particles: the 2 mm edge (1.2 cells of dx = h / 3) measured -1.0 %
+        # against its far end, |F_x| / |F_z| 0.26. The grid boundary refuses it (measured there: no force
+        # frictionless, 0.61 R with friction)
+        "propped_friction": [dict(settings={"cells_per_thickness": 3}, force=0.03, scenario=knife()),
+                             dict(settings={"cells_per_thickness": 3, "contact": "grid"}, scenario=knife(),
+                                  unsupported="under 2 grid cells")],
+        "unshipped": dict(settings={"cells_per_thickness": 3}, note="drag"),
+    }
 
     @classmethod
     def version(cls) -> str:

@@ -1,7 +1,7 @@
 """drake_fem against independent values: the arc M L / EI approached under mesh refinement (linear
 tets lock), the contact force read from Drake's contact results, the mesh kept in order.
 
-The propped reaction and the unshipped spec are in tests/backends/test_physics_contract.py (its drake_fem row).
+The propped reaction and the unshipped spec are in DrakeFem.contract (tests/backends/test_physics_contract.py).
 """
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from trhbench.testing.scenarios import make
-from test_physics_contract import BOX_13, prop_reaction, scenario
 from trhbench.backends import registry
 from trhbench.backends.base import unsupported_reason
+from trhbench.backends.contract_cases import BOX_13
 from trhbench.reference import model
 from trhbench.run.simulate import simulate
+from trhbench.testing.contract import prop_reaction, scenario
 
 pytestmark = pytest.mark.skipif(bool(registry.missing("drake_fem")),
                                 reason=f"not installed: {', '.join(registry.missing('drake_fem'))} "

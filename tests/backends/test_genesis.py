@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 from trhbench.testing.scenarios import make
-from test_physics_contract import BOX_13, scenario
 from trhbench.backends import registry
 from trhbench.backends.base import unsupported_reason
+from trhbench.backends.contract_cases import BOX_13
 from trhbench.run.simulate import simulate
+from trhbench.testing.contract import scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 import same_mesh  # noqa: E402  (the C3D4 decks of the same-mesh benchmark)
