@@ -38,3 +38,20 @@ def observed(frame: dict):
     arr = lambda key: None if frame.get(key) is None else np.asarray(frame[key], float)
     return Observation(arr("s_m"), arr("x_m"), arr("z_m"), frame["tip_angle_rad"], arr("contact_force_n"),
                        arr("curvature_s_m"), arr("curvature_1pm"))
+
+
+def engine_runs(backend: str):
+    """(run, tip_angles) for one backend's test file:
+    run(sc, times=None, **settings): its last Observation (at the last of `times` [s], if given);
+    tip_angles(sc, times, **settings): its tip angle [rad] at each of `times` [s]."""
+    import numpy as np
+
+    from trhbench.run.simulate import simulate
+
+    def run(sc, times=None, **settings):
+        return observed(simulate(sc, backend, settings, times=times).final)
+
+    def tip_angles(sc, times, **settings) -> np.ndarray:
+        return np.array([f["tip_angle_rad"] for f in simulate(sc, backend, settings, times=times).frames[1:]])
+
+    return run, tip_angles

@@ -9,23 +9,15 @@ import pytest
 
 pytest.importorskip("elastica")
 
-from helpers import observed  # noqa: E402
-from trhbench.testing.scenarios import moment_scenario
+from helpers import engine_runs  # noqa: E402
 from trhbench.reference import model  # noqa: E402
-from trhbench.run.simulate import Session, simulate  # noqa: E402
+from trhbench.run.simulate import Session  # noqa: E402
+from trhbench.testing.scenarios import moment_scenario  # noqa: E402
 
 # the shared constant_moment template, with this file's default duration and sampling
 scenario = functools.partial(moment_scenario, duration="0.3 s", interval="0.05 s")
 
-
-def run(sc, times=None, **settings):
-    """The last observation over the scenario (or at the last of `times` [s])."""
-    return observed(simulate(sc, "pyelastica", settings, times=times).final)
-
-
-def tip_angles(sc, times, **settings) -> np.ndarray:
-    """Tip angle [rad] at each of `times` [s]."""
-    return np.array([f["tip_angle_rad"] for f in simulate(sc, "pyelastica", settings, times=times).frames[1:]])
+run, tip_angles = engine_runs("pyelastica")
 
 
 def test_straight_rod_section_is_replaced_by_the_strip():

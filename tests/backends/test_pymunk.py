@@ -9,23 +9,14 @@ import pytest
 
 pytest.importorskip("pymunk")
 
-from helpers import observed  # noqa: E402
-from trhbench.testing.scenarios import moment_scenario
+from helpers import engine_runs  # noqa: E402
 from trhbench.reference import model  # noqa: E402
-from trhbench.run.simulate import simulate  # noqa: E402
+from trhbench.testing.scenarios import moment_scenario  # noqa: E402
 
 # the shared constant_moment template, with this file's default duration and sampling
 scenario = functools.partial(moment_scenario, duration="0.4 s", interval="0.02 s")
 
-
-def run(sc, times=None, **settings):
-    """The last observation over the scenario (or at the last of `times` [s])."""
-    return observed(simulate(sc, "pymunk", settings, times=times).final)
-
-
-def tip_angles(sc, times, **settings) -> np.ndarray:
-    """Tip angle [rad] at each of `times` [s]."""
-    return np.array([f["tip_angle_rad"] for f in simulate(sc, "pymunk", settings, times=times).frames[1:]])
+run, tip_angles = engine_runs("pymunk")
 
 
 def test_result_does_not_depend_on_the_unit_system():
