@@ -5,7 +5,16 @@ from pathlib import Path
 
 import pytest
 
+from helpers import TINY
 from trhbench.testing.scenarios import scenario_text
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The path of helpers.TINY written to a file, once per test module."""
+    path = tmp_path_factory.mktemp("scen") / "tiny.toml"
+    path.write_text(TINY)
+    return str(path)
 
 
 @pytest.fixture

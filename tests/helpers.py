@@ -8,6 +8,17 @@ TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
 
 
+# the smallest runnable scenario: the default finger and flexor at 20 kPa for 0.2 s
+TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.2\noutput_interval = 0.05\n'
+
+
+def one_line(text: str) -> str:
+    """The single line of an error output (fails if there are more, or a traceback)."""
+    lines = text.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in text, text
+    return lines[0]
+
+
 def pythonpath(test_file) -> str:
     """PYTHONPATH for a subprocess of a test: the test's own folder and tests/ (fake_backends)."""
     return os.pathsep.join(dict.fromkeys([str(Path(test_file).resolve().parent), str(TESTS)]))

@@ -18,21 +18,7 @@ from trhbench.backends import registry
 from trhbench.run import results
 from trhbench.run import execution, runner
 from trhbench.spec import fields
-
-TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.2\noutput_interval = 0.05\n'
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    path = tmp_path_factory.mktemp("scen") / "tiny.toml"
-    path.write_text(TINY)
-    return str(path)
-
-
-def one_line(text: str) -> str:
-    lines = text.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in text, text
-    return lines[0]
+from helpers import TINY, one_line
 
 
 def run_fails(args, capsys, code=2) -> str:

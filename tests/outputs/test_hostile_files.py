@@ -13,8 +13,8 @@ import pytest
 from trhbench import cli
 from trhbench.outputs import publish
 from trhbench.run import results
+from helpers import TINY
 
-TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.2\noutput_interval = 0.05\n'
 CUBE = TINY.replace("tiny-v1", "cube-v1") + ('[[obstacles]]\nsize = [0.02, 0.04, 0.02]\n'
                                              'position = [0.05, 0, -0.03]\n')
 

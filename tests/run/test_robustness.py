@@ -17,7 +17,6 @@ from trhbench import cli
 from trhbench.run import execution, runner
 from helpers import pythonpath
 
-TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.2\noutput_interval = 0.05\n'
 FAKES = ("hang=fake_backends:Hang,straight=fake_backends:Straight,hog=fake_backends:Hog,"
          "limit=fake_backends:ReportsLimit")
 
@@ -66,13 +65,6 @@ def wait_for(predicate, within_s: float = 60.0) -> None:
     while not predicate():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.02)
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    path = tmp_path_factory.mktemp("scen") / "tiny.toml"
-    path.write_text(TINY)
-    return str(path)
 
 
 @pytest.fixture(scope="module")

@@ -13,12 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from helpers import pythonpath, started_with_a_record
+from helpers import TINY, one_line, pythonpath, started_with_a_record
 from trhbench import cli, spec
 from trhbench.outputs import compare, plots
 from trhbench.run import results
 
-TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.1\noutput_interval = 0.05\n'
 ENV = dict(os.environ, PYTHONPATH=pythonpath(__file__),
            TRHBENCH_BACKENDS="hang=fake_backends:Hang,straight=fake_backends:Straight")
 
@@ -26,20 +25,6 @@ ENV = dict(os.environ, PYTHONPATH=pythonpath(__file__),
 def bench(*args, timeout=180):
     return subprocess.run([sys.executable, "-m", "trhbench.cli", *args], capture_output=True, text=True,
                           env=ENV, timeout=timeout)
-
-
-def one_line(text: str) -> str:
-    """The single line of an error output (fails if there are more)."""
-    lines = text.strip().splitlines()
-    assert len(lines) == 1, text
-    return lines[0]
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    path = tmp_path_factory.mktemp("scen") / "tiny.toml"
-    path.write_text(TINY)
-    return str(path)
 
 
 @pytest.fixture(scope="module")
