@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from trhbench import spec
-from trhbench.reference import dynamic, model
+from trhbench.reference import dynamics, model
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("fold_inflation", "underwater_drag")
@@ -30,7 +30,7 @@ def output_times(scenario) -> np.ndarray:
 
 
 def solve(scenario, n, rtol, t=None):
-    return dynamic.DynamicReference(scenario, n, rtol).solve(output_times(scenario) if t is None else t)
+    return dynamics.DynamicReference(scenario, n, rtol).solve(output_times(scenario) if t is None else t)
 
 
 def max_diff_deg(a, b) -> float:
@@ -67,9 +67,9 @@ def convergence_tables(scenario) -> None:
         print(f"| {1 / r:.0e} | {e:.2e} | {p} | {run.info['steps']} | {run.info['wall_s']:.2f} |")
 
 
-def default_row(scenario) -> dynamic.DynamicSolution:
+def default_row(scenario) -> dynamics.DynamicSolution:
     start = time.perf_counter()
-    sol = dynamic.dynamic_reference(scenario, output_times(scenario))
+    sol = dynamics.dynamic_reference(scenario, output_times(scenario))
     total = time.perf_counter() - start
     i = sol.info
     print(f"| {scenario.id} | {i['n_segments']} | {i['rtol']:g} | {i['wall_s']:.2f} | {total:.2f} | "
@@ -91,9 +91,9 @@ def first_peak(t, angle_deg, final_deg):
 
 def reference_series(scenario, t, fine, added_mass):
     """(series at t [deg], series on the fine grid [deg], error_deg) of the converged reference."""
-    sol = dynamic.dynamic_reference(scenario, t)
+    sol = dynamics.dynamic_reference(scenario, t)
     n, rtol = sol.info["n_segments"], sol.info["rtol"]
-    at = lambda times: np.degrees(dynamic.DynamicReference(scenario, n, rtol, added_mass=added_mass)
+    at = lambda times: np.degrees(dynamics.DynamicReference(scenario, n, rtol, added_mass=added_mass)
                                   .solve(times).tip_angle_rad)
     return at(t), at(fine), sol.error_deg
 

@@ -170,3 +170,18 @@ def test_the_graph_sees_known_edges():
     assert "trhbench.spec" in top["trhbench.backends.base"]
     assert "trhbench.spec.fields" in top["trhbench.spec"]
     assert "trhbench.run.simulate" in top["trhbench.run.worker"]
+
+
+def test_no_package_name_is_shadowed_by_its_submodule():
+    """`reference.dynamic` was both a function of the package and a submodule: importing the module
+    replaced the function. No package defines a name that one of its submodules also has."""
+    clashes = []
+    for module, path in MODULES.items():
+        if path.name != "__init__.py":
+            continue
+        subs = {m.rpartition(".")[2] for m in MODULES if m.rpartition(".")[0] == module}
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        defined = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+        defined |= {t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets if isinstance(t, ast.Name)}
+        clashes += [f"{module}.{name}" for name in sorted(defined & subs)]
+    assert not clashes, clashes

@@ -1,4 +1,4 @@
-"""Dynamic reference (trhbench.reference.dynamic) against closed-form values computed here independently."""
+"""Dynamic reference (trhbench.reference.dynamics) against closed-form values computed here independently."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ from trhbench.testing.scenarios import make, moment_scenario
 
 from trhbench import spec
 from trhbench.physics.torque import ModelRangeError
-from trhbench.reference import dynamic, model
+from trhbench.reference import dynamics, model
 
 VACUUM = 'medium = "air"\ndrag_coefficient = 0\nadded_mass_coefficient = 0'
 BETA1_L = 1.8751040687  # first root of cos(x) cosh(x) = -1 (cantilever first mode)
@@ -23,7 +23,7 @@ def omega1_closed_form(finger) -> float:
 
 def free_mode1(scenario, tip_angle, periods, per_period=400, n=N_TEST):
     """Release the first linear mode with the given tip-angle amplitude [rad]; sampled solution."""
-    ref = dynamic.DynamicReference(scenario, n, 1e-10)
+    ref = dynamics.DynamicReference(scenario, n, 1e-10)
     omega, shapes = ref.linear_modes(1)
     t = np.linspace(0.0, periods * 2 * np.pi / omega[0], int(periods * per_period) + 1)
     return ref.solve(t, y0=ref.state_vector(tip_angle * shapes[0]))
@@ -51,7 +51,7 @@ def measured_omega(sol) -> float:
 def test_first_mode_frequency_in_vacuum():
     sc = moment_scenario(moment="0 mN*m", env=VACUUM, zeta=0.0)
     expected = omega1_closed_form(sc.finger)
-    omega, _ = dynamic.DynamicReference(sc, N_TEST).linear_modes(1)
+    omega, _ = dynamics.DynamicReference(sc, N_TEST).linear_modes(1)
     assert omega[0] == pytest.approx(expected, rel=1e-4)
     assert measured_omega(free_mode1(sc, 1e-3, 4)) == pytest.approx(expected, rel=1e-4)  # issue: 0.1 %
 
@@ -107,7 +107,7 @@ pressure = { times = [0.0, 0.3, 3.0], values = ["0 kPa", "50 kPa", "50 kPa"] }
 def test_slow_critically_damped_inflation_settles_on_the_elastica():
     # the flexor's moment grows as the finger curls (eq 4), which softens the last approach: hold long
     sc = make(STATIC, duration="3.0 s", interval="0.1 s")
-    sol = dynamic.DynamicReference(sc, 12).solve(np.linspace(0.0, 3.0, 31))
+    sol = dynamics.DynamicReference(sc, 12).solve(np.linspace(0.0, 3.0, 31))
     shape, final = model.equilibrium(sc, 3.0), sol.at(3.0, n_points=len(model.equilibrium(sc, 0.0).s))
     assert final["tip_angle_rad"] == pytest.approx(shape.tip_angle, abs=1e-8)
     assert final["x_m"] == pytest.approx(shape.x, abs=1e-8)
@@ -116,7 +116,7 @@ def test_slow_critically_damped_inflation_settles_on_the_elastica():
 
 def test_energy_balance_with_gravity_drag_and_damping():
     sc = moment_scenario(moment="5 mN*m", gravity="[0, 0, -9.81]", env='medium = "sea_water"', zeta=0.2)
-    sol = dynamic.DynamicReference(sc, 10, 1e-10).solve(np.linspace(0.0, 0.4, 41))
+    sol = dynamics.DynamicReference(sc, 10, 1e-10).solve(np.linspace(0.0, 0.4, 41))
     for t, theta in zip(sol.t_s[::10], sol.tip_angle_rad[::10]):
         e = sol.energy(t)
         assert e["actuator_work"] == pytest.approx(5e-3 * theta, rel=1e-7, abs=1e-12)
@@ -127,7 +127,7 @@ def test_energy_balance_with_gravity_drag_and_damping():
 
 def test_centreline_output_is_consistent():
     sc = moment_scenario(moment="5 mN*m", env=VACUUM)
-    sol = dynamic.DynamicReference(sc, N_TEST).solve([0.0, 0.05, 0.1])
+    sol = dynamics.DynamicReference(sc, N_TEST).solve([0.0, 0.05, 0.1])
     start, mid = sol.at(0.0), sol.at(0.05)
     assert start["z_m"] == pytest.approx(0.0, abs=1e-15) and start["x_m"][-1] == pytest.approx(sc.finger.length)
     assert mid["tip_angle_rad"] == pytest.approx(sol.tip_angle_rad[1], rel=1e-12)
@@ -138,7 +138,7 @@ def test_centreline_output_is_consistent():
 
 def test_obstacles_are_refused_with_a_reason():
     with pytest.raises(ModelRangeError, match="contact in time is not resolved"):
-        dynamic.DynamicReference(spec.load("grasp_cube"))
+        dynamics.DynamicReference(spec.load("grasp_cube"))
 
 
 @pytest.mark.slow
@@ -146,6 +146,6 @@ def test_obstacles_are_refused_with_a_reason():
 def test_shipped_scenarios_converge_below_a_tenth_of_a_degree(name):
     sc = spec.load(name)
     t = np.arange(0.0, sc.simulation.duration + 1e-9, sc.simulation.output_interval)
-    sol = dynamic.dynamic_reference(sc, t)
+    sol = dynamics.dynamic_reference(sc, t)
     assert sol.error_deg < 0.1
     assert sol.info["wall_s"] < 60

@@ -3,7 +3,7 @@
 A scenario has two references, each offering the final state and the state at any output time:
 - `static`: the planar elastica at the load of time t, followed along the load path
   (`model.equilibrium`); scores the state the finger comes to rest in;
-- `dynamic`: the converged planar Kirchhoff rod in time (`trhbench.reference.dynamic`), with inertia,
+- `dynamic`: the converged planar Kirchhoff rod in time (`trhbench.reference.dynamics`), with inertia,
   damping, drag and added mass; scores the motion.
 
 Both are plain dicts once computed (`static(scenario)`, `dynamic(scenario)`), so that each is
@@ -86,7 +86,7 @@ def _discretisation_error(scenario: Scenario, t_end: float) -> dict:
 
 def dynamic(scenario: Scenario) -> dict:
     """The dynamic reference as a dict: tip-angle history at the output times, its error [deg]."""
-    from trhbench.reference.dynamic import dynamic_reference
+    from trhbench.reference.dynamics import dynamic_reference
     from trhbench.spec import output_times
 
     times = np.concatenate([[0.0], output_times(scenario)])
