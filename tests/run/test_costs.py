@@ -52,3 +52,14 @@ def test_the_critical_path_is_the_slowest_cases_share_of_the_wall():
     assert path == {"wall_s": 8.0, "slowest_case": "s-v1 x x", "slowest_s": 6.0, "slowest_share": 0.75, "busy": 0.5}
     assert "75% of it" in describe_critical_path(path) and "busy 50%" in describe_critical_path(path)
     assert critical_path([None], 1.0, 1) is None
+
+
+def test_a_run_is_estimated_from_its_recorded_costs(cache):
+    from trhbench.run.execution import estimated_duration
+
+    cases = [Case("a.toml", "x"), Case("b.toml", "x"), Case("c.toml", "y")]
+    assert estimated_duration(cases, workers=2) is None  # nothing ran here yet
+    costs.record([(cases[0], {"process_s": 30.0}), (cases[1], {"process_s": 50.0})])
+    line = estimated_duration(cases, workers=2)
+    assert line.startswith("estimated 50 s for 3 case(s)") and "1 case(s) never ran here" in line  # the longest bounds it
+    assert estimated_duration(cases[:2], workers=1).startswith("estimated 80 s")

@@ -171,8 +171,7 @@ class Progress:
         """Remaining time from this session's throughput."""
         if not self.fresh:
             return "?"
-        left = (time.monotonic() - self.started) / self.fresh * (self.total - self.done)
-        return f"{left:.0f} s" if left < 120 else f"{left / 60:.1f} min"
+        return _duration((time.monotonic() - self.started) / self.fresh * (self.total - self.done))
 
     def close(self) -> None:
         if self.bar is not None:
@@ -323,6 +322,9 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
         try:
             gate.open()  # from here a signal stops the run and what is finished is written
             refs.update(_references(cases, scenarios, workers, scheduler))
+            estimate = estimated_duration([cases[i] for i in todo], 1 if scheduler else workers)
+            if estimate:
+                print(estimate, file=sys.stderr)
             bar = Progress(len(cases), len(cases) - len(todo))
             # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
             results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
@@ -351,6 +353,23 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
     if complete:
         (run_dir / JOURNAL).unlink(missing_ok=True)
     return records, complete
+
+
+def estimated_duration(cases: list[Case], workers: int) -> str | None:
+    """A line estimating the cases' wall time from the costs they recorded when they last ran
+    (None when none of them has run here). Summed process time over the workers: a lower bound
+    where one long case dominates."""
+    cost = [c for c in costs.estimates(cases) if c != float("inf")]
+    if not cost:
+        return None
+    seconds = max(sum(cost) / max(1, workers), max(cost))
+    unknown = len(cases) - len(cost)
+    tail = f"; {unknown} case(s) never ran here and are not counted" if unknown else ""
+    return f"estimated {_duration(seconds)} for {len(cases)} case(s), from the costs of their last runs{tail}"
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
 
 
 def critical_path(records: list[dict | None], wall_s: float, workers: int | None) -> dict | None:
