@@ -17,6 +17,7 @@ from trhbench.backends.base import Backend, Observation
 from trhbench.backends.contract_cases import knife
 from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.interop import abaqus, ccx
+from trhbench.physics import actuation
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
 from trhbench.spec import units
@@ -83,7 +84,7 @@ class CalculixSolid(Backend):
         s, f = self.settings, self.scenario.finger
         self.mesh = abaqus.finger_mesh(f, *mesh_shape(s), s["element"])
         self.times = np.concatenate([[0.0], abaqus.solve_times(self.scenario, s["solve_times"])])
-        self.act = model.Actuation(self.scenario)
+        self.act = actuation.Actuation(self.scenario)
         self.step_times, self.state_of = self._distinct_loads()
         self.stations = self.mesh.stations()  # node ids per cross-section, clamp to tip
         self.faces = self._section_faces()

@@ -22,6 +22,7 @@ from trhbench import physics
 from trhbench.backends.base import Backend, Observation
 from trhbench.backends.contract_cases import BOX_13, knife
 from trhbench.backends.fem import mesh_settings, mesh_shape
+from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Quantity
@@ -92,7 +93,7 @@ class DrakeFem(Backend):
         self.shape = mesh_shape(self.settings)
         self.path, self.points, tets = finger_vtk(f, self.shape)
         self.dt = self.fitted_step(self.settings["dt"])  # output times fall on steps
-        self.actuation = model.Actuation(self.scenario)
+        self.actuation = actuation.Actuation(self.scenario)
         self._make_diagram(f)
         self.theta, self.force = 0.0, np.zeros(3)
         self.s, self.section = stations(self.scenario.finger.length, *self.shape)

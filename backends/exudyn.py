@@ -3,7 +3,7 @@
 The finger lies in Exudyn's X–Y plane with Exudyn (X, Y) = world (x, z); inflation curls it
 toward -z, i.e. clockwise, so the Exudyn rotation and curvature are minus the benchmark's tip
 angle and curvature. The pneumatic moment is a rest curvature kappa0 = -M / EI on every element,
-set from `model.Actuation(scenario).moment(t, theta)` before each step (dynamic) or solved
+set from `actuation.Actuation(scenario).moment(t, theta)` before each step (dynamic) or solved
 consistently with the tip angle (static). Contact: Exudyn's GeneralContact between spheres of
 radius thickness / 2 on the beam nodes and the triangles of each box; with ancf elements also a small
 circle in each box corner against the cable's two faces (ObjectContactFrictionCircleCable2D), so that
@@ -19,7 +19,7 @@ from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.backends.contract_cases import SLOPE, knife, ramp
 from trhbench.backends.kernels import compiled
-from trhbench.reference import model
+from trhbench.physics import actuation
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
 
@@ -111,7 +111,7 @@ class ExudynBeam(Backend):
         self.exu = exu
         self.SC = exu.SystemContainer()
         self.mbs = self.SC.AddSystem()
-        self.act = model.Actuation(self.scenario)
+        self.act = actuation.Actuation(self.scenario)
         self.EI = self.scenario.finger.bending_stiffness
         self.static = self.settings["solver"] == "static"
         self._add_beam()

@@ -25,6 +25,7 @@ import numpy as np
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
 from trhbench.backends.fem import mesh_settings, mesh_shape
+from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Quantity
@@ -86,7 +87,7 @@ class GenesisFem(Backend):
         f = self.scenario.finger
         self.shape = mesh_shape(self.settings)
         self.points, self.tets = strip_tet_mesh(f.length, f.width, f.thickness, *self.shape)
-        self.actuation = model.Actuation(self.scenario)
+        self.actuation = actuation.Actuation(self.scenario)
         self._engine_elasticity(f)
         self.dt = self.fitted_step(self.settings["cfl"] * _min_height(self.points, self.tets) / self._wave_speed(f))
         self._muscle_layout(f)

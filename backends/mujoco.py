@@ -16,6 +16,7 @@ import numpy as np
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.backends.contract_cases import BOX_13, knife
+from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -80,7 +81,7 @@ class _Mujoco(Backend):
         self.mj = mujoco
         if physics.has_out_of_plane_gravity(self.scenario):
             self.notes.append(self.out_of_plane)
-        self.act, self.theta = model.Actuation(self.scenario), 0.0
+        self.act, self.theta = actuation.Actuation(self.scenario), 0.0
         self.fluid = self.scenario.fluid_loads_matter
         self.m_a = physics.added_mass_per_length(self.scenario) if self.fluid else 0.0
         if not self.fluid:

@@ -34,8 +34,8 @@ from trhbench.backends.base import Backend, Observation
 from trhbench.backends.contract_cases import knife
 from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.backends.kernels import compiled
+from trhbench.physics import actuation
 from trhbench.physics.mesh import stations, strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
-from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
 
@@ -323,7 +323,7 @@ class PybulletChain(Backend):
         rot = self.kin.lower  # link j turns with the sum of joints i <= j
         self.rot_mass = rot.T @ (self.link_inertia[:, None] * rot)
         self.rot_added = rot.T @ (rot_added[:, None] * rot)  # normal added mass along the link
-        self.actuation = model.Actuation(sc)
+        self.actuation = actuation.Actuation(sc)
         if not self.fluid:
             self.notes.append(f"medium {env.medium}: drag and added mass left out (below 1 % of the finger's "
                               "inertia); buoyancy kept in the net weight")
@@ -628,7 +628,7 @@ class PybulletFem(Backend):
         f = sc.finger
         shape = mesh_shape(self.settings)
         self.points, tets = strip_tet_mesh(f.length, f.width, f.thickness, *shape)
-        self.actuation = model.Actuation(sc)
+        self.actuation = actuation.Actuation(sc)
         h_min = min(f.length / shape[0], f.width / shape[1], f.thickness / shape[2])
         nu = f.poisson_ratio
         c_p = math.sqrt(f.youngs_modulus * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) / f.density)

@@ -32,7 +32,7 @@ from trhbench import physics
 from trhbench.backends.base import Backend, Observation
 from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.backends.kernels import compiled
-from trhbench.reference import model
+from trhbench.physics import actuation
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
 
@@ -105,7 +105,7 @@ class PyElasticaRod(Backend):
         self.n = st["n_elements"]
         self.dl = f.length / (self.n - 0.5)
         self.dt = self.fitted_step(st["dt"] if st["dt"] is not None else st["cfl"] * self._explicit_limit())
-        self.actuation = model.Actuation(sc)
+        self.actuation = actuation.Actuation(sc)
         self.t = 0.0
 
         class Simulator(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):

@@ -30,7 +30,7 @@ from trhbench import physics
 from trhbench.backends.base import Backend, Observation
 from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.backends.kernels import compiled
-from trhbench.reference import model
+from trhbench.physics import actuation
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
 
@@ -434,7 +434,7 @@ class PymunkChain(Backend):
         self.u = Units(st["length_unit"], st["mass_unit"], st["time_unit"])
         self.n, self.link = st["n_links"], sc.finger.length / st["n_links"]
         self.dt_s = self.fitted_step(st["dt"])  # output times fall on steps
-        self.actuation = model.Actuation(sc)
+        self.actuation = actuation.Actuation(sc)
         self.t, self.theta, self._impulse, self._window = 0.0, 0.0, np.zeros(2), 0.0
         self.space = self._space()
         self.bodies = self._chain()

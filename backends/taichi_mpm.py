@@ -21,6 +21,7 @@ import numpy as np
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.backends.contract_cases import arc_tip_moment, knife, sink_moment
+from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
@@ -132,7 +133,7 @@ class TaichiMpm(Backend):
         self.notes.append(f"taichi arch {arch} (asked {st['arch']}), {self.precision} (asked {st['precision']})")
         if note:
             self.notes.append(note)
-        self.act = model.Actuation(sc)
+        self.act = actuation.Actuation(sc)
         self._geometry()
         self._material()
         self._fields()

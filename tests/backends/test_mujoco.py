@@ -9,6 +9,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from trhbench import physics
 from trhbench import spec
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import simulate  # noqa: E402
@@ -77,7 +78,7 @@ def test_added_mass_lowers_the_frequency(name, settings):
     """Free vibration after a released moment: omega scales by sqrt(mu / (mu + m_a)) in a dense fluid."""
     light, dense = scenario(FREE.format(rho=0.5)), scenario(FREE.format(rho=1000.0))
     periods = [_period(run(name, sc, settings)[1][100:], 1e-3) for sc in (light, dense)]
-    mu, m_a = dense.finger.mass_per_length, model.added_mass_per_length(dense)
+    mu, m_a = dense.finger.mass_per_length, physics.added_mass_per_length(dense)
     assert m_a > mu  # the term is large: a missing added mass would fail by a factor ~1.8
     assert periods[0] / periods[1] == pytest.approx(math.sqrt(mu / (mu + m_a)), rel=0.05)
 

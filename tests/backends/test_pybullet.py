@@ -12,9 +12,11 @@ from scipy.optimize import brentq
 pytest.importorskip("pybullet")
 
 from helpers import observed  # noqa: E402
+from trhbench import physics
 from trhbench import spec
 from trhbench.backends.base import Unsupported  # noqa: E402
 from trhbench.metrics import circle_fit  # noqa: E402
+from trhbench.physics import actuation
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import Session, simulate  # noqa: E402
 
@@ -119,7 +121,7 @@ def test_chain_added_mass_and_drag_present():
     # without damping, drag or gravity, a normal added mass m_a slows the whole step response by
     # sqrt(1 + m_a / mu) (exact for a continuum; the strip's rotary inertia is the only deviation)
     sc = scenario(medium="fresh_water")
-    ratio = math.sqrt(1 + model.added_mass_per_length(sc) / sc.finger.mass_per_length)
+    ratio = math.sqrt(1 + physics.added_mass_per_length(sc) / sc.finger.mass_per_length)
     t_air, _ = first_peak_time("air", 0.0)
     t_water, overshoot_still = first_peak_time("fresh_water", 0.0)
     _, overshoot_drag = first_peak_time("fresh_water", 1.2)
@@ -154,7 +156,7 @@ duration = "0.8 s"
     sc = spec.from_dict(tomllib.loads(text))
     _, obs = history("pybullet_chain", sc, links=10, dt=1e-3)
     # theta = L M(theta) / EI on the extensor's range (model.uniform_moment_tip_angle scans past it)
-    act, f = model.Actuation(sc), sc.finger
+    act, f = actuation.Actuation(sc), sc.finger
     limit = 2 * math.atan(sc.actuator.tube_length / (2 * sc.actuator.tube_radius))
     residual = lambda th: th - f.length * act.moment(0.8, th) / f.bending_stiffness
     grid = np.linspace(0.0, -0.999 * limit, 200)

@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("pymunk")
 
 from helpers import engine_runs  # noqa: E402
+from trhbench import physics
 from trhbench.reference import model  # noqa: E402
 from trhbench.testing.scenarios import moment_scenario  # noqa: E402
 
@@ -54,7 +55,7 @@ def test_added_mass_slows_the_motion_by_the_mass_ratio():
     water = 'medium = "fresh_water"\ndrag_coefficient = 0.0'
     sc_w = ramped(water, 0.02)
     mu = sc_w.finger.mass_per_length
-    ratio = math.sqrt(mu / (mu + model.added_mass_per_length(sc_w)))
+    ratio = math.sqrt(mu / (mu + physics.added_mass_per_length(sc_w)))
     in_water = run(sc_w, n_links=10, dt=2e-4).tip_angle_rad
     in_air = run(ramped("", 0.02 * ratio), n_links=10, dt=2e-4).tip_angle_rad
     assert in_water == pytest.approx(in_air, rel=0.04)  # the links' rotary inertia does not scale

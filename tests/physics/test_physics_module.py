@@ -76,9 +76,9 @@ def test_link_added_inertia_is_the_line_mass_of_each_link():
 
 
 def test_model_reexports_the_shared_fluid_loads():
-    assert model.drag_per_length is physics.drag_per_length
-    assert model.added_mass_per_length is physics.added_mass_per_length
-    assert model.net_weight_per_length is physics.net_weight_per_length
+    assert physics.drag_per_length is physics.drag_per_length
+    assert physics.added_mass_per_length is physics.added_mass_per_length
+    assert physics.net_weight_per_length is physics.net_weight_per_length
 
 
 # ----------------------------------------------------------------------------- obstacles

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_bvp
 
-from trhbench.testing.scenarios import moment_scenario
 from trhbench import spec
+from trhbench.physics import actuation
 from trhbench.reference import contact, model
+from trhbench.testing.scenarios import moment_scenario
 
 # a box below and behind the finger's path whose top +x edge (x = 40 mm, z = -15 mm) the body meets
 EDGE_BOX = "[[obstacles]]\nsize = [0.03, 0.04, 0.04]\nposition = [0.025, 0, -0.035]\n"
@@ -31,7 +32,7 @@ def segmentwise_bvp(scenario, corner):
     curvature M / EI. Returns (tip angle [rad], force of the finger on the box, world (x, z) [N])."""
     f = scenario.finger
     L, EI, r = f.length, f.bending_stiffness, f.thickness / 2 / f.length
-    mu = model.Actuation(scenario).moment(0.0, 0.0) * L / EI
+    mu = actuation.Actuation(scenario).moment(0.0, 0.0) * L / EI
     cu, cv = corner[0] / L, -corner[1] / L
 
     def rhs(sig, y, p):
@@ -174,7 +175,7 @@ def tip_bvp(scenario, tip_bc, n_params, guess_force=(0.0, 0.0)):
     (gravity off); `tip_bc(yb, p)` gives the tip conditions, `force(p)` the force on the finger.
     Returns the solution (sigma = s / L; phi, kappa, u, v scaled by L)."""
     f = scenario.finger
-    mu = model.Actuation(scenario).moment(0.3, 0.0) * f.length / f.bending_stiffness
+    mu = actuation.Actuation(scenario).moment(0.3, 0.0) * f.length / f.bending_stiffness
 
     def rhs(sig, y, p):
         fu, fv = tip_bc.force(p)
@@ -291,7 +292,7 @@ def square_tip_bvp(scenario):
     x_c unknown. Returns (tip angle [rad], P [N])."""
     f, top = scenario.finger, scenario.obstacles[0].position[2] + scenario.obstacles[0].size[2] / 2
     L, EI, r = f.length, f.bending_stiffness, f.collision_radius
-    M = model.Actuation(scenario).moment(scenario.simulation.duration, 0.0)
+    M = actuation.Actuation(scenario).moment(scenario.simulation.duration, 0.0)
 
     def rhs(s, y, p):
         force, xc = p

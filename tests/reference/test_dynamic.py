@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from trhbench import physics
 from trhbench.testing.scenarios import make, moment_scenario
 
 from trhbench import spec
@@ -59,7 +60,7 @@ def test_first_mode_frequency_in_vacuum():
 def test_added_mass_lowers_the_frequency_by_the_mass_ratio():
     water = moment_scenario(moment="0 mN*m", env='medium = "fresh_water"\ndrag_coefficient = 0', zeta=0.0)
     vacuum = moment_scenario(moment="0 mN*m", env=VACUUM, zeta=0.0)
-    ratio = (1 + model.added_mass_per_length(water) / water.finger.mass_per_length) ** -0.5
+    ratio = (1 + physics.added_mass_per_length(water) / water.finger.mass_per_length) ** -0.5
     measured = measured_omega(free_mode1(water, 1e-3, 3)) / measured_omega(free_mode1(vacuum, 1e-3, 3))
     assert measured == pytest.approx(ratio, rel=1e-4)
 
@@ -81,7 +82,7 @@ def galerkin_drag_beta(scenario) -> float:
     sigma = (np.cosh(BETA1_L) + np.cos(BETA1_L)) / (np.sinh(BETA1_L) + np.sin(BETA1_L))
     phi = np.cosh(b * s) - np.cos(b * s) - sigma * (np.sinh(b * s) - np.sin(b * s))
     phi /= phi[-1]
-    inertia = (f.mass_per_length + model.added_mass_per_length(scenario)) * np.trapezoid(phi**2, s)
+    inertia = (f.mass_per_length + physics.added_mass_per_length(scenario)) * np.trapezoid(phi**2, s)
     return 0.5 * env.drag_coefficient * env.fluid_density * f.width * np.trapezoid(np.abs(phi) ** 3, s) / inertia
 
 

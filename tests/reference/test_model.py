@@ -4,10 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from trhbench.testing.scenarios import make
+from trhbench import physics
+from trhbench.physics import actuation
 from trhbench.physics import torque
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
+from trhbench.testing.scenarios import make
 
 NO_GRAVITY = "[environment]\ngravity = [0, 0, 0]\n"
 
@@ -61,7 +63,7 @@ def test_small_deflection_tip_contact_force_matches_beam_theory():
 def test_uniform_moment_root_is_the_fixed_point_of_the_flexor():
     s = make("[actuator]\npressure = '30 kPa'\n" + NO_GRAVITY)
     theta = model.uniform_moment_tip_angle(s, 0.5)
-    act, f = model.Actuation(s), s.finger
+    act, f = actuation.Actuation(s), s.finger
     assert theta == pytest.approx(f.length * act.moment(0.5, theta) / f.bending_stiffness, rel=1e-10)
     assert model.equilibrium(s, 0.5).tip_angle == pytest.approx(theta, rel=1e-7)
 
@@ -85,9 +87,9 @@ def test_textile_tubes_give_no_torque_without_pressure():
 
 def test_hydrostatics_by_supply_type():
     sea = "[environment]\nmedium = 'sea_water'\ndepth = '5 m'\n"
-    pneu = model.Actuation(make("[actuator]\npressure = '100 kPa'\n" + sea))
-    hydr = model.Actuation(make("[actuator]\npressure = '100 kPa'\nsupply = 'hydraulic'\nline_fluid_density = 1025\n" + sea))
-    seed = model.Actuation(make("[actuator]\npressure = '100 kPa'\nhydrostatics = 'seed_eq19'\n" + sea))
+    pneu = actuation.Actuation(make("[actuator]\npressure = '100 kPa'\n" + sea))
+    hydr = actuation.Actuation(make("[actuator]\npressure = '100 kPa'\nsupply = 'hydraulic'\nline_fluid_density = 1025\n" + sea))
+    seed = actuation.Actuation(make("[actuator]\npressure = '100 kPa'\nhydrostatics = 'seed_eq19'\n" + sea))
     assert pneu.membrane_pressure(1.0) == pytest.approx(100e3 - (1025 - 1.2) * 9.81 * 5)
     assert hydr.membrane_pressure(1.0) == pytest.approx(100e3)
     assert seed.membrane_pressure(1.0) == pytest.approx(100e3 + 1025 * 9.81 * 5)
@@ -117,7 +119,7 @@ def test_lagrangian_small_oscillation_period_grows_with_added_mass():
         s = make(f"[finger]\ndamping_ratio = 0\n[actuator]\nmodel = 'constant_moment'\nmoment = '0.1 mN*m'\n"
                  f"[environment]\ngravity = [0, 0, 0]\nmedium = '{medium}'\ndrag_coefficient = 0\n")
         lg = model.Lagrangian(s)
-        m_line = s.finger.mass_per_length + model.added_mass_per_length(s)
+        m_line = s.finger.mass_per_length + physics.added_mass_per_length(s)
         omega = math.sqrt(s.finger.bending_stiffness * lg.L / (m_line * lg.L**5 / 20))
         t = np.linspace(0, 2 * math.pi / omega, 401)
         kappa = lg.simulate(t)[0]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from trhbench.cli import main
-from trhbench.reference.model import Actuation
+from trhbench.physics.actuation import Actuation
 from trhbench.studies import design as d
 from trhbench.studies.calibrate import load_raw
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from trhbench import metrics, spec
 from trhbench.run import results
-from trhbench.reference.model import Actuation
+from trhbench.physics.actuation import Actuation
 from trhbench.run.execution import check_writable, lock_run_dir, references_for
 from trhbench.run import simulate
 

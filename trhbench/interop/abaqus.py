@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import Scenario
 
@@ -341,7 +342,7 @@ def write_deck(scenario: Scenario, path, **settings) -> Path:
     opts = {**DEFAULTS, **settings}
     f = scenario.finger
     mesh = finger_mesh(f, opts["elements_length"], opts["elements_width"], opts["elements_thickness"], opts["element"])
-    act = model.Actuation(scenario)
+    act = actuation.Actuation(scenario)
     moments = [act.moment(t, _arc_angle(scenario, t)) for t in solve_times(scenario, opts["solve_times"])]
     lines, _ = deck_lines(scenario, mesh, moments, opts)
     path = Path(path)

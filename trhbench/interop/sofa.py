@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from trhbench.interop import abaqus
+from trhbench.physics import actuation
 from trhbench.physics.mesh import write_vtk
-from trhbench.reference import model
 from trhbench.spec import Scenario
 
 # hex corners (C3D8 order) split into 6 tetrahedra around the 0-6 diagonal (conforming on a grid)
@@ -84,7 +84,7 @@ def write_meshes(scenario: Scenario, stem: Path) -> dict:
 
 def pressure_table(scenario: Scenario, lever: float, n: int = 21):
     """Times [s] and cavity pressures [Pa] whose end-cap moment p A_c z_c is M(t, theta_arc)."""
-    act = model.Actuation(scenario)
+    act = actuation.Actuation(scenario)
     times = np.linspace(0.0, scenario.simulation.duration, n)
     moments = [act.moment(t, abaqus._arc_angle(scenario, t)) for t in times]
     return times, np.array(moments) / lever

@@ -257,7 +257,7 @@ def _load_axis(series: dict, scenario) -> tuple[list[float], str]:
     """The load at each sample and its axis label: the prescribed moment [mN*m] for constant_moment,
     the supply pressure [kPa] otherwise (time [s] if neither is known)."""
     if scenario is not None and scenario.actuator.model == "constant_moment":
-        from trhbench.reference.model import Actuation
+        from trhbench.physics.actuation import Actuation
 
         act = Actuation(scenario)
         return _floats([act.moment(t, 0.0) for t in _floats(series["t_s"])], 1e3), "prescribed moment [mN·m]"

@@ -18,6 +18,8 @@ from numpy.polynomial import legendre
 from scipy.integrate import OdeSolution, solve_ivp
 from scipy.linalg import eigh
 
+from trhbench import physics
+from trhbench.physics import actuation
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
 from trhbench.spec import Scenario
@@ -73,17 +75,17 @@ class DynamicReference:
                  *, added_mass: str = "lagrangian"):
         _check_supported(scenario)
         f, env = scenario.finger, scenario.environment
-        self.scenario, self.act = scenario, model.Actuation(scenario)
+        self.scenario, self.act = scenario, actuation.Actuation(scenario)
         self.n = int(n_segments or DEFAULT_MODES)
         self.rtol = float(rtol or DEFAULT_RTOL)
         self.L, self.EI, self.c = f.length, f.bending_stiffness, f.bending_viscosity
-        self.mu, self.ma = f.mass_per_length, model.added_mass_per_length(scenario)
+        self.mu, self.ma = f.mass_per_length, physics.added_mass_per_length(scenario)
         if added_mass not in ("lagrangian", "morison"):
             raise ValueError(f"added_mass must be 'lagrangian' or 'morison', not {added_mass!r}")
         self.added_mass = added_mass
         self.gyroscopic = self.ma if added_mass == "lagrangian" else 0.0
         self.drag = 0.5 * env.drag_coefficient * env.fluid_density * f.width  # [kg/m^2]
-        w = model.net_weight_per_length(scenario)
+        w = physics.net_weight_per_length(scenario)
         self.weight = complex(w[0], -w[2])  # net weight per length, (u, v) as u + i v [N/m]
         self._grid()
 
@@ -108,7 +110,7 @@ class DynamicReference:
         at = np.array([2 * load.arclength / self.L - 1])
         row = _cumulative_matrix(self.x, at)[0] * self.L / 2
         angle = _angle_basis(at, self.n, self.L)[0] @ self.to_legendre
-        return row, angle, model.Ramp(load.force), complex(load.direction[0], -load.direction[2]), load.kind == "follower"
+        return row, angle, actuation.Ramp(load.force), complex(load.direction[0], -load.direction[2]), load.kind == "follower"
 
     def _straight_modes(self, legendre_basis: np.ndarray):
         """Mass-normalised modes of the straight rod in Legendre coefficients, and omega^2 [1/s^2].

@@ -687,7 +687,7 @@ def _fill_results(record: dict, scenario: spec.Scenario, raw: dict, ref: referen
         record["notes"].append(f"no static reference: {ref.problem}")
     if ref.dynamic_problem:
         record["notes"].append(f"transient unscored: {ref.dynamic_problem}")
-    from trhbench.reference.model import Actuation
+    from trhbench.physics.actuation import Actuation
 
     act = Actuation(scenario)
     forces = [None if f["contact_force_n"] is None else math.hypot(*f["contact_force_n"]) for f in frames]

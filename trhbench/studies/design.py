@@ -95,7 +95,7 @@ class ReferenceRoot:
         self.evaluations = 0
         base = spec.from_dict(data, source)
         self.peak = max(abs(v) for v in base.actuator.pressure[1]) or 1e5
-        from trhbench.reference.model import Actuation
+        from trhbench.physics.actuation import Actuation
 
         # below this supply the membrane sees no positive pressure: the finger does not move
         self.start = max(0.0, -Actuation(base).pressure_offset)
