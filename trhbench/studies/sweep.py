@@ -214,14 +214,37 @@ def _curve(cases: list[dict], key: str, larger_finer: bool, finest: dict | None,
     line.sort(key=lambda c: c["swept"][key], reverse=not larger_finer)  # coarse to fine
     points = [{"value": c["swept"][key], "error_pct": c["error_pct"], "is_reference": c["is_reference"]} for c in line]
     usable = [(p["value"], p["error_pct"]) for p in points if p["error_pct"] and p["error_pct"] > 0]
-    order, local = None, []
-    if len({v for v, _ in usable}) >= 2:
-        h = np.log([1.0 / v if larger_finer else v for v, _ in usable])
-        e = np.log([e for _, e in usable])
-        order = float(np.polyfit(h, e, 1)[0])
-        local = [float(x) for x in np.diff(e) / np.diff(h)]  # between neighbours: shows where a floor starts
+    values, errors = [v for v, _ in usable], [e for _, e in usable]
+    order = fitted_order(values, errors, larger_finer)
+    local = local_orders(values, errors, larger_finer) if order is not None else []  # where a floor starts
     return {"setting": key, "finer": "larger" if larger_finer else "smaller", "held": others,
             "points": points, "order_p": order, "local_orders": local, "fit_points": len(usable)}
+
+
+def _log_h(value: float, larger_finer: bool) -> float:
+    """log of the mesh width h: 1/value for a count (larger is finer), value for a step."""
+    return -math.log(value) if larger_finer else math.log(value)
+
+
+def local_orders(values, errors, larger_finer: bool = True) -> list[float | None]:
+    """The observed order p of error ~ h^p between each pair of neighbours, log(e1/e0) / log(h1/h0),
+    with h = 1/value for counts and h = value for steps; None where an error is zero or missing."""
+    out = []
+    for (v0, e0), (v1, e1) in zip(zip(values, errors), zip(values[1:], errors[1:])):
+        ok = e0 and e1 and v0 != v1
+        out.append(float(math.log(abs(e1) / abs(e0)) / (_log_h(v1, larger_finer) - _log_h(v0, larger_finer)))
+                   if ok else None)
+    return out
+
+
+def fitted_order(values, errors, larger_finer: bool = True) -> float | None:
+    """The least-squares slope of log|error| on log h over the points with a nonzero error (h as in
+    local_orders); None with fewer than two distinct such values."""
+    pts = [(v, abs(e)) for v, e in zip(values, errors) if e]
+    if len({v for v, _ in pts}) < 2:
+        return None
+    h = [_log_h(v, larger_finer) for v, _ in pts]
+    return float(np.polyfit(h, np.log([e for _, e in pts]), 1)[0])
 
 
 def _mark_pareto(cases: list[dict]) -> None:
