@@ -196,6 +196,14 @@ class Backend:
     def close(self) -> None:
         """Release engine resources."""
 
+    def bare_step(self):
+        """A function that takes one of the engine's own steps on the built model with none of the
+        adapter's per-step work (actuator, fluid loads, state reads), for timing the adapter against
+        the engine (`trhbench.studies.convergence.adapter_vs_bare`); None where the engine offers none.
+
+        Preparing it may change the model's state: call it after the run, not between steps."""
+        return None
+
 
 CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
     "models_drag": "fluid drag",

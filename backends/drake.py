@@ -243,6 +243,17 @@ class DrakeFem(Backend):
         self.simulator = self.context = self.plant_context = None
         self.diagram = self.plant = self.scene_graph = None
 
+    def bare_step(self):
+        """simulator.AdvanceTo one step further from the current state with the last couple held (no
+        couple update or cap-state read per step)."""
+        simulator, dt, k = self.simulator, self.dt, [self.steps]
+
+        def bare() -> None:
+            k[0] += 1
+            simulator.AdvanceTo(k[0] * dt)
+
+        return bare
+
 
 def _box_modulus(box, finger) -> float:
     """Hydroelastic modulus [Pa] of a box: CONTACT_MODULUS x E, less where its pressure gradient (modulus

@@ -139,6 +139,16 @@ class _Mujoco(Backend):
                 total += sign * (c.frame.reshape(3, 3).T @ f6[:3])
         return total
 
+    def bare_step(self):
+        """mj_step on this model from its initial state with the adapter's last loads frozen (no load() per step)."""
+        import functools
+
+        m, d = self.model, self.data
+        xfrc, qfrc = d.xfrc_applied.copy(), d.qfrc_applied.copy()
+        self.mj.mj_resetData(m, d)  # the same initial state the adapter started from
+        d.xfrc_applied[:], d.qfrc_applied[:] = xfrc, qfrc
+        return functools.partial(self.mj.mj_step, m, d)
+
 
 class MujocoRod(_Mujoco):
     """1-D flexcomp discrete elastic rod with a box section, first edge pinned inside the clamp.

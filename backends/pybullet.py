@@ -551,6 +551,13 @@ class PybulletChain(Backend):
             self.p.disconnect(physicsClientId=self.cid)
             self.cid = None
 
+    def bare_step(self):
+        """stepSimulation on this chain from its current state, the last joint torques held (no torque
+        computation, state or contact reads per step)."""
+        import functools
+
+        return functools.partial(self.p.stepSimulation, physicsClientId=self.cid)
+
 
 # ----------------------------------------------------------------------------- FEM soft body
 
@@ -735,3 +742,10 @@ class PybulletFem(Backend):
         if getattr(self, "tmp", None) is not None:
             self.tmp.cleanup()
             self.tmp = None
+
+    def bare_step(self):
+        """stepSimulation on this soft body from its current state, the cap's last couple held (no
+        couple update or cap-state read per step)."""
+        import functools
+
+        return functools.partial(self.p.stepSimulation, physicsClientId=self.cid)

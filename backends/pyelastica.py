@@ -187,6 +187,25 @@ class PyElasticaRod(Backend):
 
         return self._rod(ea)
 
+    def bare_step(self):
+        """PositionVerlet on a new straight rod of this section, elements and dt with its clamp only: no
+        forcing or damper (in water too: the bare engine has no fluid)."""
+        import elastica as ea
+
+        class Bare(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
+            pass
+
+        sim, rod = Bare(), self.straight_rod()
+        sim.append(rod)
+        sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
+        sim.finalize()
+        step, dt, clock = ea.PositionVerlet().step, self.dt, [0.0]
+
+        def bare() -> None:
+            clock[0] = step(sim, clock[0], dt)
+
+        return bare
+
 
 class FingerLoads:
     """Every per-step load of the finger: actuator tip couple, weight - buoyancy, drag, penalty box

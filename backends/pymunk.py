@@ -778,3 +778,11 @@ class PymunkChain(Backend):
 
     def close(self) -> None:
         self.space = self.bodies = self.joints = None
+
+    def bare_step(self):
+        """space.step on this chain from its current state at dt = 10 us: no actuator, loads or joint-space
+        solve, whose damping the undamped springs need to be stable at the adapter's dt (a Chipmunk step
+        costs the same at any dt)."""
+        import functools
+
+        return functools.partial(self.space.step, 1e-5 / self.u.T)
