@@ -467,7 +467,7 @@ class Plot:
         ax.legend(fontsize=8)
         if not ctx.quick:
             fig.savefig(self.path, dpi=110)
-        return f"![{self.title or header(self.metric)} against the real-time factor]({Path(self.path).name})", []
+        return f"![|{header(self.metric)}| against the real-time factor]({Path(self.path).name})", []
 
 
 @dataclass
