@@ -11,7 +11,7 @@ backends (REPEATED), of one for the others. With
 """
 import sys
 
-from trhbench.backends.base import Unsupported
+from trhbench.backends.base import Backend, Unsupported
 from trhbench.studies.convergence import adapter_vs_bare
 
 # fast enough to run 3 times: the best of them against the noise of the shared cores
@@ -39,7 +39,10 @@ def class_at(rev: str, name: str):
     loader = importlib.util.spec_from_file_location(f"{path.stem}_at_{rev}", f.name)
     module = importlib.util.module_from_spec(loader)
     loader.loader.exec_module(module)
-    return getattr(module, current.__name__)
+    then = getattr(module, current.__name__)
+    if then.bare_step is Backend.bare_step:  # a revision before the hook: the engine's bare step is today's
+        then.bare_step = current.bare_step
+    return then
 
 
 def main(argv):
