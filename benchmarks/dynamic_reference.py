@@ -15,6 +15,7 @@ import numpy as np
 
 from trhbench import spec
 from trhbench.reference import dynamic, model
+from trhbench.studies import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("fold_inflation", "underwater_drag")
@@ -38,16 +39,14 @@ def max_diff_deg(a, b) -> float:
 
 
 def order_rows(values, errors):
-    """Per step between successive resolutions: observed algebraic order -dlog(e)/dlog(v) and the
-    decimal digits gained per unit of v (the measure of exponential, spectral convergence)."""
-    rows, prev = [], None
-    for v, e in zip(values, errors):
-        p = d = ""
-        if prev is not None and e > 0 and prev[1] > 0:
-            p = f"{-math.log(e / prev[1]) / math.log(v / prev[0]):.1f}"
-            d = f"{-math.log10(e / prev[1]) / (v - prev[0]):.2f}"
-        rows.append((v, e, p, d))
-        prev = (v, e)
+    """Per step between successive resolutions: the observed algebraic order (`sweep.local_orders`,
+    values as counts) and the decimal digits gained per unit of v (the measure of exponential,
+    spectral convergence)."""
+    orders = [None, *sweep.local_orders(values, errors)]
+    rows = []
+    for i, (v, e, p) in enumerate(zip(values, errors, orders)):
+        d = f"{-math.log10(e / errors[i - 1]) / (v - values[i - 1]):.2f}" if p is not None else ""
+        rows.append((v, e, "" if p is None else f"{p:.1f}", d))
     return rows
 
 

@@ -4,10 +4,10 @@ the one Kuhn tetrahedral mesh of `trhbench.physics.mesh` at each resolution, und
 Each engine's settled tip angle is compared with the CalculiX C3D4 static solution on the same
 mesh under the same load (engine error: same elements, same nodes, same load: an end couple on a
 rigid tip for pybullet_fem and drake_fem, the muscle active stress for genesis_fem) and with the
-elastica M L / EI (element plus engine error). Writes results/same_mesh.md.
+elastica M L / EI (element plus engine error). The measured blocks of results/same_mesh.md.
 
-    .venv/bin/python benchmarks/same_mesh.py            # about 3 minutes on 2 cores, genesis_fem skipped
-    .venv-genesis/bin/python benchmarks/same_mesh.py    # with genesis_fem (the genesis extra): about 15 minutes
+    .venv/bin/python benchmarks/same_mesh.py [--quick | --dry]  # about 3 minutes on 2 cores, genesis_fem skipped
+    .venv-genesis/bin/python benchmarks/same_mesh.py            # with genesis_fem (the genesis extra): about 15 minutes
 """
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ import numpy as np
 from trhbench import spec
 from trhbench.backends import registry
 from trhbench.physics.mesh import strip_tet_mesh
-from trhbench.run.simulate import simulate
+from trhbench.run import runner
+from trhbench.studies.convergence import Block, main, scenario_file
 
 ROOT = Path(__file__).resolve().parents[1]
 RESOLUTIONS = ((10, 1, 1), (20, 1, 2), (40, 1, 4))  # hexahedra along, across, through (6 tets each)
@@ -33,16 +34,22 @@ ENGINES = ("pybullet_fem", "drake_fem", "genesis_fem")
 REFERENCE = {"genesis_fem": "ccx_active"}  # the C3D4 run under that engine's load; others: "ccx" (tip couple)
 
 
-def scenario(theta: float = THETA):
-    """Constant moment M = EI theta / L from t = 0, gravity off, critically damped, settled by 0.6 s."""
+def scenario_data(theta: float = THETA) -> tuple[dict, float]:
+    """Constant moment M = EI theta / L [N*m] from t = 0, gravity off, critically damped, settled by 0.6 s."""
     probe = spec.from_dict({"id": "same_mesh-v1", "actuator": {"model": "constant_moment", "moment": "0 N*m"},
                            "simulation": {"duration": "0.6 s", "output_interval": "0.1 s"}})
     f = probe.finger
     moment = f.bending_stiffness * theta / f.length
-    return spec.from_dict({"id": "same_mesh-v1", "finger": {"damping_ratio": 1.0},
-                           "actuator": {"model": "constant_moment", "moment": f"{moment!r} N*m"},
-                           "environment": {"gravity": [0, 0, 0]},
-                           "simulation": {"duration": "0.6 s", "output_interval": "0.1 s"}}), moment
+    return {"id": "same_mesh-v1", "finger": {"damping_ratio": 1.0},
+            "actuator": {"model": "constant_moment", "moment": f"{moment!r} N*m"},
+            "environment": {"gravity": [0, 0, 0]},
+            "simulation": {"duration": "0.6 s", "output_interval": "0.1 s"}}, moment
+
+
+def scenario(theta: float = THETA):
+    """The scenario of `scenario_data` and its moment [N*m]."""
+    data, moment = scenario_data(theta)
+    return spec.from_dict(data), moment
 
 
 def c3d4_deck(finger, shape, moment: float) -> str:
@@ -140,27 +147,22 @@ def ccx_tip_angle(finger, shape, moment: float) -> tuple[float, float]:
     return float(row.split()[2]), wall
 
 
-def engine_tip_angle(name: str, sc, shape) -> tuple[float, float]:
-    """The engine's settled tip angle [rad] and its stepping wall time [s] on `shape`."""
-    settings = dict(zip(("elements_length", "elements_width", "elements_thickness"), shape))
-    trace = simulate(sc, name, settings)
-    return float(trace.final["tip_angle_rad"]), trace.wall_s
-
-
-def rows() -> list[dict]:
-    """One dict per resolution: ccx and engine angles [rad] and wall times [s]."""
-    sc, moment = scenario()
+def rows(ctx) -> list[dict]:
+    """One dict per resolution: ccx and engine angles [rad] (None where an engine did not run or settle)
+    and wall times [s]."""
+    data, moment = scenario_data()
+    sc, path = spec.from_dict(data), scenario_file(data, ctx.folder)
     out = []
-    for shape in RESOLUTIONS:
+    for shape in RESOLUTIONS[:1] if ctx.quick else RESOLUTIONS:
         row = {"shape": shape, "tets": 6 * math.prod(shape)}
         row["ccx"], row["ccx_s"] = ccx_tip_angle(sc.finger, shape, moment)
         row["ccx_active"], _ = ccx_active_tip(sc.finger, shape, moment)
-        for name in ENGINES:
-            if registry.missing(name):
-                row[name] = row[name + "_s"] = None
-                continue
-            row[name], row[name + "_s"] = engine_tip_angle(name, sc, shape)
-        print(row, file=sys.stderr)
+        settings = dict(zip(("elements_length", "elements_width", "elements_thickness"), shape))
+        records = runner.run_cases([runner.Case(path, name, settings) for name in ENGINES], progress=ctx.progress)
+        for name, r in zip(ENGINES, records):
+            angle = (r.get("metrics") or {}).get("tip_angle_deg")  # the registry's: None where not settled
+            row[name] = None if angle is None else math.radians(angle)
+            row[name + "_s"] = (r.get("metrics") or {}).get("wall_s")
         out.append(row)
     return out
 
@@ -196,65 +198,11 @@ def times(data: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    data = rows()
-    _, moment = scenario()
-    body = TEXT.format(theta=THETA, moment=moment * 1e3, table=table(data), times=times(data),
-                       versions=", ".join(registry.load_class(n).version() for n in ENGINES if not registry.missing(n)))
-    (ROOT / "results" / "same_mesh.md").write_text(body)
-    print(body)
+def measured(ctx) -> str:
+    data = rows(ctx)
+    versions = ", ".join(registry.load_class(n).version() for n in ENGINES if not registry.missing(n))
+    return f"{table(data)}\n\nWall times ({versions}; CalculiX from the system):\n\n{times(data)}"
 
 
-TEXT = """# Same mesh, every FEM engine
-
-Regenerate: `.venv-genesis/bin/python benchmarks/same_mesh.py` (writes this file; about 15 minutes on 2
-cores; with `.venv/bin/python` the genesis_fem columns are — ).
-
-The default finger (E 3 MPa, nu 0.45), gravity off, a constant moment M = {moment:.4g} mN·m whose
-elastica (M L / EI, a circular arc) turns the tip by θ_el = {theta} rad. Every engine loads the one
-tetrahedral mesh of `trhbench.physics.mesh` (structured hexahedra, each cut into 6 tets around its diagonal)
-at each resolution: the same nodes and the same linear tetrahedra. CalculiX solves the static
-equilibrium on it with C3D4 elements (NLGEOM, the tip face a rigid body carrying M); pybullet_fem
-(Neo-Hookean, explicit) and drake_fem (linear corotated, implicit, dt 5 ms) step 0.6 s, critically
-damped, with M as a couple on a rigid cap fixed to the tip-face nodes, and report the settled angle.
-genesis_fem (stable Neo-Hookean, explicit, cfl 0.5) carries M as Genesis's muscle active stress, a
-nominal stress along x linear in each tet's centroid height; its C3D4 reference is the same load
-("C3D4 active stress": the eigenstrain (1, -nu, -nu) T with T linear in z, the tip face free).
-
-- **vs C3D4 (engine):** the engine's angle over the C3D4 static angle on the same mesh under the same
-  load, minus 1: what the engine adds to the element (its material law, its clamp and cap
-  constraints, its load path, its time step).
-- **vs elastica (element + engine):** over θ_el, minus 1: what a user sees in the benchmark's rows.
-
-{table}
-
-Wall times ({versions}; CalculiX from the system):
-
-{times}
-
-## Conclusion
-
-The C3D4 column is the element alone (a converged static solver on these tets): linear tetrahedra
-lock in bending, 92 %, 77 % and 50 % too stiff at 10x1x1, 20x1x2 and 40x1x4, at nu = 0.45. That is
-most of every FEM row's error. Both dynamic engines come out *softer* than C3D4 on the same mesh:
-pybullet_fem by 35-40 % at every resolution, drake_fem by 25 %, 18 % and 8 %, falling under
-refinement. Part of Drake's share is its time step (the settled angle grows with dt: +1.4 % at 5 ms
-over 1 ms, docs/backends/drake.md); the rest, and pybullet's, is not attributed here (constraint
-compliance of the clamp and cap anchors is the suspect: both engines clamp and load through
-constraints, CalculiX through fixed dofs and an exact rigid body). The engine softening partly
-cancels the locking, so a row's total error understates the element's. genesis_fem, loaded by its
-own muscle active stress, comes within +2.8 %, +1.6 % and +2.1 % of C3D4 under the same active-stress
-load: almost all of its error is the element. (The same tets lock less under that distributed load
-than under the end couple: 0.188 against 0.075 of the elastica at 10x1x1.)
-
-genesis_fem is loaded differently (Genesis's muscle active stress through the volume, not a couple
-on a rigid cap), and against C3D4 under that same load it is within +1.6 to +2.8 %: the muscle
-carries the intended moment, and the remainder is the stable Neo-Hookean law and the settling (the
-explicit step does not enter: cfl 0.5 and 0.25 agree to 4 digits, docs/backends/genesis.md). The
-same tets bend more under the distributed active stress than under the cap couple (C3D4: 0.094 against
-0.075 of θ_el at 10x1x1), so its total error is not comparable one to one with the other two engines'.
-"""
-
-
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # the fork server re-imports this module in each case's process
+    sys.exit(main(ROOT / "results" / "same_mesh.md", [Block("measured", measured)]))
