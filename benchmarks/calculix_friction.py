@@ -32,7 +32,7 @@ COLUMNS = ("scenario", "settings", "tip_angle_deg", "tip_angle_error_pct", "cont
            "contact_tangential_force_ref_n", "wall_s")
 
 
-def meshes(*shapes) -> dict:
+def meshes(*shapes) -> list[dict]:
     """Elements along L, across w, through h, coarse to fine (the `order` runs along the length)."""
     return [{"elements_length": nx, "elements_width": ny, "elements_thickness": nz, "timeout": TIMEOUT_S}
             for nx, ny, nz in shapes]
