@@ -107,3 +107,12 @@ def test_a_declared_study_runs_its_cases_and_writes_its_block(tmp_path, capsys):
     assert "note" not in text
     assert convergence.main(doc, parts, ["--quick"]) == 0  # printed, the doc untouched
     assert doc.read_text() == text and "quick=True" in capsys.readouterr().out
+
+
+def test_inline_scenarios_become_files_and_two_with_one_id_are_refused(tmp_path):
+    path = convergence.scenario_file(SHORT, tmp_path)
+    assert convergence.scenario_file({"id": "short-v1", "actuator": {"pressure": "30 kPa"},
+                                      "simulation": {"duration": "0.1 s", "output_interval": "0.05 s"}}, tmp_path) == path
+    assert convergence.scenario_file("fold_inflation", tmp_path) == "fold_inflation"
+    with pytest.raises(ValueError, match="short-v1"):
+        convergence.scenario_file(SHORT.replace("30 kPa", "40 kPa"), tmp_path)

@@ -71,8 +71,10 @@ def scenario_file(entry, folder: Path) -> str:
     if isinstance(entry, str) and "\n" not in entry:
         return entry
     data = tomllib.loads(entry) if isinstance(entry, str) else entry
-    path = Path(folder) / f"{data['id']}.toml"
-    path.write_text(spec.dump_toml(data), encoding="utf-8")
+    path, text = Path(folder) / f"{data['id']}.toml", spec.dump_toml(data)
+    if path.exists() and path.read_text(encoding="utf-8") != text:  # one file per id: a second one would replace it
+        raise ValueError(f"two different scenarios have the id {data['id']!r}: give each its own")
+    path.write_text(text, encoding="utf-8")
     return str(path)
 
 
