@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trhbench import physics
 from trhbench import spec
 from trhbench.reference import dynamics, model
 from trhbench.studies import sweep
@@ -141,7 +142,7 @@ def closed_form_checks() -> None:
     amp = np.abs(td.peaks(sol.t_s, sol.tip_z_m))
     rows = [("first-mode frequency, vacuum [rad/s]", w_vac, td.omega1_closed_form(vac.finger)),
             ("added-mass frequency ratio", w_water / w_vac,
-             (1 + model.added_mass_per_length(water) / water.finger.mass_per_length) ** -0.5),
+             (1 + physics.added_mass_per_length(water) / water.finger.mass_per_length) ** -0.5),
             ("log decrement, zeta = 0.05", 2 * np.mean(np.log(p[:-1] / p[1:])), 2 * np.pi * zeta / math.sqrt(1 - zeta**2)),
             ("drag: d(1/A)/d(cycle) [1/m]", np.polyfit(np.arange(len(amp)) / 2, 1 / amp, 1)[0],
              8 / 3 * td.galerkin_drag_beta(sea))]

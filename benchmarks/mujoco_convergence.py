@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trhbench import physics
 from trhbench import spec
 from trhbench.reference import model
 from trhbench.run.simulate import simulate
@@ -77,7 +78,7 @@ def ring_down(name, settings, zeta, rho):
 def physics(ctx) -> str:
     """Damping ratio, added-mass period ratio and buoyancy sag ratio of both models, against the spec's."""
     water = spec.from_dict(tomllib.loads(FREE.format(zeta=0.0, rho=1000.0)))
-    mu, m_a = water.finger.mass_per_length, model.added_mass_per_length(water)
+    mu, m_a = water.finger.mass_per_length, physics.added_mass_per_length(water)
     out = ["| backend | damping ratio / spec | T_air / T_water / expected | sag ratio / expected |", "|---|---|---|---|"]
     for name, settings in list({"mujoco_rod": {"n_elements": 10, "dt": 1e-3}, "mujoco_chain": {"n_links": 10}}.items())[
             :1 if ctx.quick else 2]:

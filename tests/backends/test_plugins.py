@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from trhbench.backends.base import Backend, Observation
-from trhbench.reference import model
+from trhbench.physics import actuation
 from trhbench.testing import check_backend
 
 PLUGIN = '''
@@ -97,7 +97,7 @@ class Arc(Backend):
     stiffness_factor = 1.0  # (1) on EI
 
     def build(self):
-        self.actuation, self.theta = model.Actuation(self.scenario), 0.0
+        self.actuation, self.theta = actuation.Actuation(self.scenario), 0.0
 
     def advance(self, t_s):
         f = self.scenario.finger

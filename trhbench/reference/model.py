@@ -11,11 +11,11 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 
 from trhbench import physics
-from trhbench.physics.actuation import AIR_LINE_DENSITY, WATER_LINE_DENSITY, Actuation, Ramp  # noqa: F401
-from trhbench.reference import contact
-from trhbench.physics import (Shape, added_mass_per_length, drag_per_length, net_weight_per_length,  # noqa: F401
-                              schedule_knots as _schedule_knots)
+from trhbench.physics import Shape, added_mass_per_length, net_weight_per_length
+from trhbench.physics import schedule_knots as _schedule_knots
+from trhbench.physics.actuation import Actuation, Ramp
 from trhbench.physics.torque import ModelRangeError
+from trhbench.reference import contact
 from trhbench.spec import Scenario
 
 

@@ -22,9 +22,11 @@ import re
 
 import numpy as np
 
+from trhbench import physics
 from trhbench.backends.base import Unsupported
 from trhbench.backends.contract_cases import COMMON, KEYS, KNIFE_CONTACT, REQUIRED, SCENARIO, SLOPE, ramp
 from trhbench.metrics import curvature_profile
+from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.run.simulate import simulate
 from trhbench.spec import output_times
@@ -162,22 +164,22 @@ def slope() -> float:
     """SLOPE's value: 1.05 x the tip slope |w| L^3 / (48 EI) of the default finger in air [rad]: the
     contact normal at the box edge is tilted by at most that, which bounds |F_x| / |F_z|."""
     sc = scenario(load="weight")
-    return 1.05 * abs(model.net_weight_per_length(sc)[2]) * sc.finger.length**3 / (48 * sc.finger.bending_stiffness)
+    return 1.05 * abs(physics.net_weight_per_length(sc)[2]) * sc.finger.length**3 / (48 * sc.finger.bending_stiffness)
 
 
 def prop_reaction(sc, a: float) -> float:
     """Small-deflection prop reaction [N] at distance a [m] from the clamp."""
     L = sc.finger.length
     if np.any(sc.environment.gravity):
-        w = -model.net_weight_per_length(sc)[2]
+        w = -physics.net_weight_per_length(sc)[2]
         return w * (6 * L**2 - 4 * L * a + a**2) / (8 * a)
-    return 1.5 * model.Actuation(sc).moment(sc.simulation.duration, 0.0) / a
+    return 1.5 * actuation.Actuation(sc).moment(sc.simulation.duration, 0.0) / a
 
 
 def friction_cone(sc, mu: float, a: float) -> float:
     """Largest |F_t| / |F_n| [1] of a Coulomb contact whose normal is tilted by 1.1 x the propped
     finger's slope M a / (4 EI) at a [m]."""
-    tilt = math.tan(1.1 * model.Actuation(sc).moment(sc.simulation.duration, 0.0) * a
+    tilt = math.tan(1.1 * actuation.Actuation(sc).moment(sc.simulation.duration, 0.0) * a
                     / (4 * sc.finger.bending_stiffness))
     return (mu + tilt) / (1 - mu * tilt)
 
