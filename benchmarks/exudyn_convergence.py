@@ -16,18 +16,9 @@ from pathlib import Path
 from trhbench import spec
 from trhbench.run.simulate import Session, simulate
 from trhbench.studies.convergence import Block, Table, main
+from trhbench.testing.scenarios import ramped_arc
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "exudyn.md"
-ARC = """id = "arc-v1"
-[actuator]
-model = "constant_moment"
-moment = { times = [0.0, 0.3, 1.0], values = ["0 mN*m", "12 mN*m", "12 mN*m"] }
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "1.0 s"
-output_interval = "10 ms"
-"""
 ELEMENTS = [4, 8, 16, 32, 64]
 FORCE = ("tip_angle_error_pct", "contact_force_error_pct", "wall_s")
 
@@ -51,7 +42,7 @@ def overhead(ctx) -> str:
 
 
 PARTS = [
-    Table("static", ("exudyn_beam",), (ARC, "fold_inflation"),
+    Table("static", ("exudyn_beam",), (ramped_arc(), "fold_inflation"),
           ("scenario", "element", "n_elements", "tip_angle_error_pct", "order:tip_angle_error_pct", "curvature_error_rel",
            "wall_s"), {"element": ["ancf", "beam2d"], "n_elements": ELEMENTS, "solver": ["static"]}, order="n_elements"),
     Table("dynamic", ("exudyn_beam",), ("fold_inflation",),

@@ -20,6 +20,7 @@ from trhbench import spec
 from trhbench.reference import model
 from trhbench.run.simulate import simulate
 from trhbench.studies.convergence import Bare, Block, Table, main, variant
+from trhbench.testing.scenarios import ring_down
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "mujoco.md"
 HELD = variant("fold_inflation", "fold_inflation_held-v1", simulation__duration="3.0 s")
@@ -31,22 +32,6 @@ SHIPPED = ("fold_inflation", "grasp_cube", "underwater_drag")
 HELD_COLUMNS = ("tip_angle_error_pct", "order:tip_angle_error_pct", "not_settled")
 
 
-FREE = """id = "free-v1"
-[finger]
-damping_ratio = {zeta}
-[actuator]
-model = "constant_moment"
-moment = {{ times = [0, 0.05, 0.0501], values = ["1 mN*m", "1 mN*m", "0 N*m"] }}
-[environment]
-gravity = [0, 0, 0]
-medium = "custom"
-fluid_density = "{rho} kg/m^3"
-fluid_viscosity = "1e-9 Pa*s"
-drag_coefficient = 0
-[simulation]
-duration = "1.2 s"
-output_interval = "1 ms"
-"""
 SAG = """id = "sag-v1"
 [finger]
 youngs_modulus = "30 MPa"
@@ -64,7 +49,7 @@ duration = "1.0 s"
 
 def ring_down(name, settings, zeta, rho):
     """Free vibration after a released moment: (period [s], damping ratio) of the smoothed tip z."""
-    trace = simulate(spec.from_dict(tomllib.loads(FREE.format(zeta=zeta, rho=rho))), name, settings)
+    trace = simulate(spec.from_dict(tomllib.loads(ring_down(rho, zeta))), name, settings)
     zs = np.array([f["z_m"][-1] for f in trace.frames[1:]][100:])
     z = np.convolve(zs - zs.mean(), np.ones(15) / 15, mode="valid")  # 15 ms: removes higher-mode ripple
     up = np.nonzero((z[:-1] < 0) & (z[1:] >= 0))[0]
@@ -77,7 +62,7 @@ def ring_down(name, settings, zeta, rho):
 
 def physics(ctx) -> str:
     """Damping ratio, added-mass period ratio and buoyancy sag ratio of both models, against the spec's."""
-    water = spec.from_dict(tomllib.loads(FREE.format(zeta=0.0, rho=1000.0)))
+    water = spec.from_dict(tomllib.loads(ring_down(1000.0)))
     mu, m_a = water.finger.mass_per_length, physics.added_mass_per_length(water)
     out = ["| backend | damping ratio / spec | T_air / T_water / expected | sag ratio / expected |", "|---|---|---|---|"]
     for name, settings in list({"mujoco_rod": {"n_elements": 10, "dt": 1e-3}, "mujoco_chain": {"n_links": 10}}.items())[

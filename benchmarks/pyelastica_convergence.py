@@ -15,18 +15,9 @@ from pathlib import Path
 
 from trhbench.run.simulate import Session
 from trhbench.studies.convergence import Bare, Block, Table, main
+from trhbench.testing.scenarios import settled_moment
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "pyelastica.md"
-SETTLED = """id = "settled_moment-v1"
-[finger]
-damping_ratio = 1.0
-[actuator]
-model = "constant_moment"
-moment = "12 mN*m"
-[simulation]
-duration = "1.0 s"
-output_interval = "0.05 s"
-"""
 SHIPPED = ("fold_inflation", "grasp_cube", "underwater_drag")
 ERRORS = ("tip_angle_error_pct", "tip_position_error_rel")
 
@@ -51,7 +42,7 @@ def largest_stable(ctx) -> str:
 
 
 PARTS = [
-    Table("elements", ("pyelastica",), (SETTLED,), ("n_elements", "tip_angle_deg", "tip_angle_ref_deg", ERRORS[0],
+    Table("elements", ("pyelastica",), (settled_moment("1.0 s"),), ("n_elements", "tip_angle_deg", "tip_angle_ref_deg", ERRORS[0],
                                                   "order:" + ERRORS[0], ERRORS[1], "order:" + ERRORS[1]),
           {"n_elements": [5, 10, 20, 40, 80]}, order="n_elements"),
     Table("dt", ("pyelastica",), ("fold_inflation",), ("cfl", "self:trajectory", "order:self:trajectory", *ERRORS),

@@ -17,18 +17,9 @@ from trhbench import spec
 from trhbench.metrics import registry
 from trhbench.run.simulate import simulate
 from trhbench.studies.convergence import Bare, Block, Table, main, scenario_file, score
+from trhbench.testing.scenarios import settled_moment
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "pymunk.md"
-SETTLED = """id = "settled_moment-v1"
-[finger]
-damping_ratio = 1.0
-[actuator]
-model = "constant_moment"
-moment = "12 mN*m"
-[simulation]
-duration = "1.5 s"
-output_interval = "0.05 s"
-"""
 SHIPPED = ("fold_inflation", "grasp_cube", "underwater_drag")
 ERRORS = ("tip_angle_error_pct", "tip_position_error_rel")
 
@@ -48,7 +39,7 @@ def native_damping(ctx) -> str:
         def _correct_velocities(self):
             self._read_state()  # the actuator still sees the tip angle
 
-    sc = spec.load(scenario_file(SETTLED.replace("1.5 s", "1.0 s").replace("damping_ratio = 1.0", "damping_ratio = 0.2")
+    sc = spec.load(scenario_file(settled_moment("1.0 s", zeta=0.2)
                                  .replace("settled_moment", "settled_moment_zeta02"), ctx.folder))
     out = ["| damping | dt [ms] | tip angle at 1 s [deg] | tip err [%] |", "|---|---|---|---|"]
     for label, cls, dt in (("joint-space Kelvin–Voigt (this backend)", None, 1e-3),
@@ -64,7 +55,7 @@ def native_damping(ctx) -> str:
 
 
 PARTS = [
-    Table("links", ("pymunk",), (SETTLED,), ("n_links", "tip_angle_deg", "tip_angle_ref_deg", ERRORS[0],
+    Table("links", ("pymunk",), (settled_moment("1.5 s"),), ("n_links", "tip_angle_deg", "tip_angle_ref_deg", ERRORS[0],
                                              "order:" + ERRORS[0], ERRORS[1], "order:" + ERRORS[1]),
           {"dt": [1e-3], "n_links": [5, 10, 20, 40, 80]}, order="n_links"),
     Table("dt", ("pymunk",), ("fold_inflation",), ("dt", "self:trajectory", "order:self:trajectory", *ERRORS),

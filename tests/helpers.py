@@ -12,6 +12,21 @@ ROOT = TESTS.parent
 TINY = 'id = "tiny-v1"\n[actuator]\npressure = "20 kPa"\n[simulation]\nduration = 0.2\noutput_interval = 0.05\n'
 
 
+def free_ramp(scenario_id: str) -> str:
+    """TOML text: the free finger under a moment ramped to 15 mN*m over 0.2 s, gravity off, 0.3 s."""
+    return f"""
+id = "{scenario_id}"
+[actuator]
+model = "constant_moment"
+moment = {{ times = [0.0, 0.2], values = ["0 mN*m", "15 mN*m"] }}
+[environment]
+gravity = [0, 0, 0]
+[simulation]
+duration = "0.3 s"
+output_interval = "20 ms"
+"""
+
+
 def one_line(text: str) -> str:
     """The single line of an error output (fails if there are more, or a traceback)."""
     lines = text.strip().splitlines()
@@ -66,3 +81,20 @@ def engine_runs(backend: str):
         return np.array([f["tip_angle_rad"] for f in simulate(sc, backend, settings, times=times).frames[1:]])
 
     return run, tip_angles
+
+
+def first_mode_ring_down(times, theta, sc, moment: float):
+    """Measured and expected first-mode ring-down of a tip angle history theta [rad] at times [s]
+    after a moment step [N*m] on a cantilever of damping ratio sc.finger.damping_ratio:
+    ((successive overshoot ratio, exp(-2 pi zeta / sqrt(1 - zeta^2))), (period [s], 2 pi / omega_d))."""
+    import math
+
+    import numpy as np
+
+    f, zeta = sc.finger, sc.finger.damping_ratio
+    excess = np.asarray(theta) - moment * f.length / f.bending_stiffness
+    peaks = [i for i in range(1, len(excess) - 1) if excess[i - 1] < excess[i] > excess[i + 1] and excess[i] > 0]
+    omega1 = 1.8751**2 * math.sqrt(f.bending_stiffness / (f.mass_per_length * f.length**4))
+    decay = (excess[peaks[1]] / excess[peaks[0]], math.exp(-2 * math.pi * zeta / math.sqrt(1 - zeta**2)))
+    period = (times[peaks[1]] - times[peaks[0]], 2 * math.pi / (omega1 * math.sqrt(1 - zeta**2)))
+    return decay, period

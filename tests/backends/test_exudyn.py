@@ -17,6 +17,7 @@ from trhbench.backends.base import Unsupported  # noqa: E402
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import Session, simulate
 from trhbench.spec import output_times  # noqa: E402
+from trhbench.testing.scenarios import ramped_arc  # noqa: E402
 
 NAME = "exudyn_beam"
 
@@ -32,17 +33,7 @@ def run(sc, **settings):
     return trace, observed(trace.final)
 
 
-ARC = """
-id = "arc-v1"
-[actuator]
-model = "constant_moment"
-moment = { times = [0.0, 0.3, 1.0], values = ["0 mN*m", "12 mN*m", "12 mN*m"] }
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "1.0 s"
-output_interval = "50 ms"
-"""
+ARC = ramped_arc("50 ms")
 
 
 @pytest.mark.parametrize("element", ["ancf", "beam2d"])

@@ -13,6 +13,7 @@ from trhbench import physics
 from trhbench import spec
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import simulate  # noqa: E402
+from trhbench.testing.scenarios import from_toml, ring_down  # noqa: E402
 
 
 def scenario(body: str):
@@ -54,29 +55,13 @@ def _period(zs, dt):
     return float(np.mean(np.diff(times)))
 
 
-FREE = """
-[finger]
-damping_ratio = 0.0
-[actuator]
-model = "constant_moment"
-moment = {{ times = [0, 0.05, 0.0501], values = ["1 mN*m", "1 mN*m", "0 N*m"] }}
-[environment]
-gravity = [0, 0, 0]
-medium = "custom"
-fluid_density = "{rho} kg/m^3"
-fluid_viscosity = "1e-9 Pa*s"
-drag_coefficient = 0
-[simulation]
-duration = "1.2 s"
-output_interval = "1 ms"
-"""
 
 
 @pytest.mark.parametrize("name, settings", [("mujoco_chain", {"n_links": 6}),
                                             ("mujoco_rod", {"n_elements": 8, "dt": 1e-3})])
 def test_added_mass_lowers_the_frequency(name, settings):
     """Free vibration after a released moment: omega scales by sqrt(mu / (mu + m_a)) in a dense fluid."""
-    light, dense = scenario(FREE.format(rho=0.5)), scenario(FREE.format(rho=1000.0))
+    light, dense = from_toml(ring_down(0.5)), from_toml(ring_down(1000.0))
     periods = [_period(run(name, sc, settings)[1][100:], 1e-3) for sc in (light, dense)]
     mu, m_a = dense.finger.mass_per_length, physics.added_mass_per_length(dense)
     assert m_a > mu  # the term is large: a missing added mass would fail by a factor ~1.8
@@ -87,7 +72,7 @@ def test_added_mass_lowers_the_frequency(name, settings):
                                             ("mujoco_rod", {"n_elements": 10, "dt": 1e-3})])
 def test_first_mode_has_the_specified_damping_ratio(name, settings):
     """Ring-down in a light fluid: log decrement of the smoothed tip signal against damping_ratio."""
-    sc = scenario(FREE.format(rho=0.5).replace("damping_ratio = 0.0", "damping_ratio = 0.1"))
+    sc = from_toml(ring_down(0.5, zeta=0.1))
     zs = run(name, sc, settings)[1][100:]
     z = np.convolve(zs - zs[-200:].mean(), np.ones(9) / 9, mode="valid")
     peaks = [i for i in range(1, len(z) - 1) if z[i] > max(z[i - 1], 0) and z[i] >= z[i + 1]]

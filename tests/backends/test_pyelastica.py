@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("elastica")
 
-from helpers import engine_runs  # noqa: E402
+from helpers import engine_runs, first_mode_ring_down  # noqa: E402
 from trhbench import physics
 from trhbench.run.simulate import Session  # noqa: E402
 from trhbench.testing.scenarios import moment_scenario  # noqa: E402
@@ -74,15 +74,9 @@ def test_kelvin_voigt_gives_the_first_mode_its_damping_ratio_and_period():
     sc = scenario(moment="1 mN*m", zeta=0.2, duration="0.004 s", interval="0.004 s")
     times = np.arange(1, 111) * 0.004
     theta = tip_angles(sc, times, n_elements=12)
-    excess = theta - 1e-3 * sc.finger.length / sc.finger.bending_stiffness
-    peaks = [i for i in range(1, len(excess) - 1) if excess[i - 1] < excess[i] > excess[i + 1] and excess[i] > 0]
-    f = sc.finger
-    omega1 = 1.8751**2 * math.sqrt(f.bending_stiffness / (f.mass_per_length * f.length**4))
-    zeta = 0.2
-    assert excess[peaks[1]] / excess[peaks[0]] == pytest.approx(math.exp(-2 * math.pi * zeta / math.sqrt(1 - zeta**2)),
-                                                                rel=0.06)
-    period = times[peaks[1]] - times[peaks[0]]
-    assert period == pytest.approx(2 * math.pi / (omega1 * math.sqrt(1 - zeta**2)), rel=0.04)
+    (decay, decay_expected), (period, period_expected) = first_mode_ring_down(times, theta, sc, 1e-3)
+    assert decay == pytest.approx(decay_expected, rel=0.06)
+    assert period == pytest.approx(period_expected, rel=0.04)
 
 
 def test_reported_curvature_is_the_rods_own():

@@ -9,21 +9,12 @@ pytest.importorskip("matplotlib")
 
 from trhbench import cli  # noqa: E402
 from trhbench.backends import registry  # noqa: E402
+from helpers import free_ramp
 from trhbench.outputs import plots
 from trhbench.run import results
 
 SCENARIOS = {
-    "free": """
-id = "plot_free-v1"
-[actuator]
-model = "constant_moment"
-moment = { times = [0.0, 0.2], values = ["0 mN*m", "15 mN*m"] }
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "0.3 s"
-output_interval = "20 ms"
-""",
+    "free": free_ramp("plot_free-v1"),
     "cube": """
 id = "plot_cube-v1"
 [actuator]

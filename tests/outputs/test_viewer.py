@@ -21,21 +21,12 @@ import pytest
 pytest.importorskip("meshcat")
 umsgpack = pytest.importorskip("umsgpack")
 
+from helpers import free_ramp  # noqa: E402
 from trhbench import cli  # noqa: E402
 from trhbench.outputs import plots, viewer
 from trhbench.run import results
 
-FREE = """
-id = "view_free-v1"
-[actuator]
-model = "constant_moment"
-moment = { times = [0.0, 0.2], values = ["0 mN*m", "15 mN*m"] }
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "0.3 s"
-output_interval = "20 ms"
-"""
+FREE = free_ramp("view_free-v1")
 COMMAND = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)[^;]*;')
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
 

@@ -46,3 +46,59 @@ def moment_scenario(moment="5 mN*m", gravity="[0, 0, 0]", env="", duration="0.3 
     moment = moment if moment.startswith("{") else f'"{moment}"'
     text = ROD.format(moment=moment, gravity=gravity, env=env, duration=duration, interval=interval, zeta=zeta)
     return spec.from_dict(tomllib.loads(text + obstacles))
+
+
+def ring_down(rho: float, zeta: float = 0.0) -> str:
+    """TOML text: a 1 mN*m moment held 50 ms, then the free finger rings for 1.2 s (1 ms output) in
+    a custom fluid of density rho [kg/m^3] with drag and viscosity off, at damping ratio zeta: the
+    added-mass frequency check (omega_water / omega_air = sqrt(mu / (mu + m_a)))."""
+    return f"""id = "ring_down-v1"
+[finger]
+damping_ratio = {zeta}
+[actuator]
+model = "constant_moment"
+moment = {{ times = [0, 0.05, 0.0501], values = ["1 mN*m", "1 mN*m", "0 N*m"] }}
+[environment]
+gravity = [0, 0, 0]
+medium = "custom"
+fluid_density = "{rho} kg/m^3"
+fluid_viscosity = "1e-9 Pa*s"
+drag_coefficient = 0
+[simulation]
+duration = "1.2 s"
+output_interval = "1 ms"
+"""
+
+
+def ramped_arc(interval: str = "10 ms") -> str:
+    """TOML text: 12 mN*m ramped on over 0.3 s and held to 1 s, gravity off: the circular arc
+    theta = M L / EI once settled."""
+    return f"""id = "arc-v1"
+[actuator]
+model = "constant_moment"
+moment = {{ times = [0.0, 0.3, 1.0], values = ["0 mN*m", "12 mN*m", "12 mN*m"] }}
+[environment]
+gravity = [0, 0, 0]
+[simulation]
+duration = "1.0 s"
+output_interval = "{interval}"
+"""
+
+
+def settled_moment(duration: str = "1.5 s", zeta: float = 1.0) -> str:
+    """TOML text: 12 mN*m applied at t = 0 to the finger at damping ratio zeta, in air with gravity."""
+    return f"""id = "settled_moment-v1"
+[finger]
+damping_ratio = {zeta}
+[actuator]
+model = "constant_moment"
+moment = "12 mN*m"
+[simulation]
+duration = "{duration}"
+output_interval = "0.05 s"
+"""
+
+
+def from_toml(text: str) -> spec.Scenario:
+    """A validated scenario from complete TOML text (id included)."""
+    return spec.from_dict(tomllib.loads(text))
