@@ -200,8 +200,9 @@ def test_grid_band_covers_every_particle_stencil():
         b, narrower = run.backend, False
         for t in output_times(sc):
             run.step_to(t, observe=False)
-            base = np.floor(b.x.to_numpy().astype(np.float64) / b.dx + np.array(b.origin) - 0.5).astype(int)
-            lo, hi, (i0, i1, j0, j1) = b.col_lo.to_numpy(), b.col_hi.to_numpy(), b.bbox.to_numpy()
+            s = b.solver
+            base = np.floor(s.x.to_numpy().astype(np.float64) / b.dx + np.array(b.origin) - 0.5).astype(int)
+            lo, hi, (i0, i1, j0, j1) = s.col_lo.to_numpy(), s.col_hi.to_numpy(), s.bbox.to_numpy()
             for di in range(3):
                 i = base[:, 0] + di
                 assert ((i0 <= i) & (i <= i1)).all()
