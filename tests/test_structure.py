@@ -28,3 +28,13 @@ def test_no_test_imports_conftest():
     importers = [str(p.relative_to(ROOT)) for p in (ROOT / "tests").rglob("*.py")
                  if re.search(r"^\s*(from conftest import|import conftest)", p.read_text(encoding="utf-8"), re.M)]
     assert not importers, importers
+
+
+def test_no_function_is_over_150_lines():
+    """A function that long does several jobs (the Taichi solver's kernels were one 598-line closure)."""
+    import ast
+
+    long = [f"{p.relative_to(ROOT)}:{n.lineno} {n.name} ({n.end_lineno - n.lineno + 1} lines)"
+            for p in python_files() for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.end_lineno - n.lineno + 1 > 150]
+    assert not long, long
