@@ -10,17 +10,15 @@ from __future__ import annotations
 
 import math
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from trhbench import physics
-from trhbench import spec
+from trhbench.physics import added_mass_per_length
 from trhbench.reference import model
 from trhbench.run.simulate import simulate
 from trhbench.studies.convergence import Bare, Block, Table, main, variant
-from trhbench.testing.scenarios import ring_down
+from trhbench.testing.scenarios import from_toml, gravity_sag, ring_down
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "mujoco.md"
 HELD = variant("fold_inflation", "fold_inflation_held-v1", simulation__duration="3.0 s")
@@ -32,24 +30,11 @@ SHIPPED = ("fold_inflation", "grasp_cube", "underwater_drag")
 HELD_COLUMNS = ("tip_angle_error_pct", "order:tip_angle_error_pct", "not_settled")
 
 
-SAG = """id = "sag-v1"
-[finger]
-youngs_modulus = "30 MPa"
-[actuator]
-model = "constant_moment"
-moment = "0 N*m"
-[environment]
-medium = "custom"
-fluid_density = "{rho} kg/m^3"
-fluid_viscosity = "1e-3 Pa*s"
-[simulation]
-duration = "1.0 s"
-"""
 
 
-def ring_down(name, settings, zeta, rho):
+def ring_down_of(name, settings, zeta, rho):
     """Free vibration after a released moment: (period [s], damping ratio) of the smoothed tip z."""
-    trace = simulate(spec.from_dict(tomllib.loads(ring_down(rho, zeta))), name, settings)
+    trace = simulate(from_toml(ring_down(rho, zeta)), name, settings)
     zs = np.array([f["z_m"][-1] for f in trace.frames[1:]][100:])
     z = np.convolve(zs - zs.mean(), np.ones(15) / 15, mode="valid")  # 15 ms: removes higher-mode ripple
     up = np.nonzero((z[:-1] < 0) & (z[1:] >= 0))[0]
@@ -62,14 +47,14 @@ def ring_down(name, settings, zeta, rho):
 
 def physics(ctx) -> str:
     """Damping ratio, added-mass period ratio and buoyancy sag ratio of both models, against the spec's."""
-    water = spec.from_dict(tomllib.loads(ring_down(1000.0)))
-    mu, m_a = water.finger.mass_per_length, physics.added_mass_per_length(water)
+    water = from_toml(ring_down(1000.0))
+    mu, m_a = water.finger.mass_per_length, added_mass_per_length(water)
     out = ["| backend | damping ratio / spec | T_air / T_water / expected | sag ratio / expected |", "|---|---|---|---|"]
     for name, settings in list({"mujoco_rod": {"n_elements": 10, "dt": 1e-3}, "mujoco_chain": {"n_links": 10}}.items())[
             :1 if ctx.quick else 2]:
-        (_, zeta), (t_air, zeta0) = ring_down(name, settings, 0.1, 0.5), ring_down(name, settings, 0.0, 0.5)
-        t_water, _ = ring_down(name, settings, 0.0, 1000.0)
-        sags = [simulate(spec.from_dict(tomllib.loads(SAG.format(rho=rho))), name, settings).final["z_m"][-1]
+        (_, zeta), (t_air, zeta0) = ring_down_of(name, settings, 0.1, 0.5), ring_down_of(name, settings, 0.0, 0.5)
+        t_water, _ = ring_down_of(name, settings, 0.0, 1000.0)
+        sags = [simulate(from_toml(gravity_sag(rho)), name, settings).final["z_m"][-1]
                 for rho in (0.5, 575.0)]
         out.append(f"| {name} | {zeta:.3f} (numerical {zeta0:.3f}) / 0.100 | {t_air / t_water:.3f} / "
                    f"{math.sqrt(mu / (mu + m_a)):.3f} | {sags[1] / sags[0]:.3f} / 0.500 |")

@@ -13,7 +13,7 @@ from trhbench import physics
 from trhbench import spec
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import simulate  # noqa: E402
-from trhbench.testing.scenarios import from_toml, ring_down  # noqa: E402
+from trhbench.testing.scenarios import from_toml, gravity_sag, ring_down  # noqa: E402
 
 
 def scenario(body: str):
@@ -80,25 +80,12 @@ def test_first_mode_has_the_specified_damping_ratio(name, settings):
     assert delta / math.hypot(2 * math.pi, delta) == pytest.approx(0.1, rel=0.2)
 
 
-SAG = """
-[finger]
-youngs_modulus = "30 MPa"
-[actuator]
-model = "constant_moment"
-moment = "0 N*m"
-[environment]
-medium = "custom"
-fluid_density = "{rho} kg/m^3"
-fluid_viscosity = "1e-3 Pa*s"
-[simulation]
-duration = "1.0 s"
-"""
 
 
 @pytest.mark.parametrize("name, settings", [("mujoco_chain", {"n_links": 6}), ("mujoco_rod", {"n_elements": 8})])
 def test_buoyancy_shrinks_the_static_sag(name, settings):
     """A fluid of half the finger's density halves the (small, 10x stiffer finger) gravity sag."""
-    sags = [run(name, scenario(SAG.format(rho=rho)), settings)[0]["z_m"][-1] for rho in (0.5, 575.0)]
+    sags = [run(name, from_toml(gravity_sag(rho)), settings)[0]["z_m"][-1] for rho in (0.5, 575.0)]
     assert sags[0] < 0
     assert sags[1] / sags[0] == pytest.approx(0.5, rel=0.03)
 

@@ -102,3 +102,21 @@ output_interval = "0.05 s"
 def from_toml(text: str) -> spec.Scenario:
     """A validated scenario from complete TOML text (id included)."""
     return spec.from_dict(tomllib.loads(text))
+
+
+def gravity_sag(rho: float) -> str:
+    """TOML text: the 10x stiffer finger (30 MPa) sagging under its own weight for 1 s in a custom
+    fluid of density rho [kg/m^3]: buoyancy scales the sag by 1 - rho / rho_finger."""
+    return f"""id = "sag-v1"
+[finger]
+youngs_modulus = "30 MPa"
+[actuator]
+model = "constant_moment"
+moment = "0 N*m"
+[environment]
+medium = "custom"
+fluid_density = "{rho} kg/m^3"
+fluid_viscosity = "1e-3 Pa*s"
+[simulation]
+duration = "1.0 s"
+"""
