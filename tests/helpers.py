@@ -98,3 +98,12 @@ def first_mode_ring_down(times, theta, sc, moment: float):
     decay = (excess[peaks[1]] / excess[peaks[0]], math.exp(-2 * math.pi * zeta / math.sqrt(1 - zeta**2)))
     period = (times[peaks[1]] - times[peaks[0]], 2 * math.pi / (omega1 * math.sqrt(1 - zeta**2)))
     return decay, period
+
+
+def ramped(env: str, ramp_s: float):
+    """Undamped finger, gravity off, moment ramped to 0.5 mN*m over ramp_s [s] (few high modes
+    excited), in the medium `env` (lines of the [environment] table); one output at ramp_s."""
+    from trhbench.testing.scenarios import moment_scenario
+
+    moment = f'{{ times = [0, {ramp_s}], values = ["0 N*m", "0.5 mN*m"] }}'
+    return moment_scenario(moment=moment, env=env, zeta=0.0, duration=f"{ramp_s} s", interval=f"{ramp_s} s")

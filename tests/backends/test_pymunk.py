@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("pymunk")
 
-from helpers import engine_runs, first_mode_ring_down  # noqa: E402
+from helpers import engine_runs, first_mode_ring_down, ramped  # noqa: E402
 from trhbench import physics
 from trhbench.reference import model  # noqa: E402
 from trhbench.testing.scenarios import moment_scenario  # noqa: E402
@@ -40,12 +40,6 @@ def test_buoyancy_cancels_weight_in_a_fluid_as_dense_as_the_finger():
     sag = run(scenario(moment="0 N*m", gravity="[0, 0, -9.81]", duration="0.1 s"))
     assert abs(float_.z_m[-1]) < 1e-9
     assert sag.z_m[-1] < -1e-3
-
-
-def ramped(env, ramp_s):
-    """Undamped finger, gravity off, moment ramped to 0.5 mN*m over ramp_s (few high modes excited)."""
-    moment = f'{{ times = [0, {ramp_s}], values = ["0 N*m", "0.5 mN*m"] }}'
-    return scenario(moment=moment, env=env, zeta=0.0, duration=f"{ramp_s} s", interval=f"{ramp_s} s")
 
 
 def test_added_mass_slows_the_motion_by_the_mass_ratio():
