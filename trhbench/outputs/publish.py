@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -227,33 +228,60 @@ def embed_in_readme(readme: Path, summary: str, doc: dict) -> None:
     atomic_write(readme, head + README_START + body + README_END + tail)
 
 
-def _table_html(markdown_table: str) -> str:
-    rows = [line.strip().strip("|").split(" | ") for line in markdown_table.splitlines() if line.startswith("|")]
-    head, body = rows[0], rows[2:]
+PLOT_KINDS = ("shape", "tip_angle", "contact_force", "trajectory_error")  # a scenario's own plots, in page order
+_SEPARATOR = re.compile(r"^\|[\s:|-]+\|$")
+
+
+def _cells(line: str) -> list[str]:
     # the Markdown cells are HTML-escaped already (`report.md_cell`): unescaped once, escaped once
-    cells = "".join(f"<th>{html.escape(html.unescape(c.strip()))}</th>" for c in head)
-    lines = [f"<table><tr>{cells}</tr>"]
-    for row in body:
-        lines.append("<tr>" + "".join(f"<td>{html.escape(html.unescape(c.strip()))}</td>" for c in row) + "</tr>")
-    return "\n".join(lines + ["</table>"])
+    return [html.escape(html.unescape(c.strip())) for c in line.strip().strip("|").split(" | ")]
+
+
+def markdown_html(text: str) -> str:
+    """The Markdown that report and summary_table write, as HTML: each block of table lines a
+    <table> (its first line the header, its |---| separator dropped), every other block a
+    paragraph (**bold** kept)."""
+    out = []
+    for block in re.split(r"\n\s*\n", text.strip()):
+        lines = [line for line in block.splitlines() if line.strip()]
+        if lines and all(line.lstrip().startswith("|") for line in lines):
+            body = [line for line in lines[1:] if not _SEPARATOR.match(line.strip())]
+            rows = ["<tr>" + "".join(f"<th>{c}</th>" for c in _cells(lines[0])) + "</tr>"]
+            rows += ["<tr>" + "".join(f"<td>{c}</td>" for c in _cells(line)) + "</tr>" for line in body]
+            out.append("<div class='wide'><table>" + "\n".join(rows) + "</table></div>")
+        elif lines:
+            text_html = html.escape(html.unescape(" ".join(lines)))
+            out.append("<p>" + re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", text_html) + "</p>")
+    return "\n".join(out)
+
+
+def _figure(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return (f"<figure><img alt='{html.escape(path.stem)}' src='data:image/png;base64,{data}'>"
+            f"<figcaption>{html.escape(path.stem)}</figcaption></figure>")
 
 
 def html_page(doc: dict, plots: list[Path], out_dir: Path, pages=None) -> str:
     """One self-contained static page: manifest, tables, plots (inlined) and the viewer if present."""
     parts = ["<!doctype html><html><head><meta charset='utf-8'><title>trhbench comparison</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
-             "font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px}th{background:#eee}img{max-width:100%}</style>",
+             "font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px}th{background:#eee}img{max-width:100%}"
+             ".wide{overflow-x:auto}figure{display:inline-block;vertical-align:top;margin:0 1em 1em 0;max-width:48%}"
+             "</style>",
              "</head><body><h1>trhbench comparison</h1><ul>"]
     parts += [f"<li>{html.escape(line[2:])}</li>" for line in _manifest_lines(doc)]
-    parts += ["</ul><h2>Summary</h2>", _table_html(summary_table(doc))]
+    parts += ["</ul><h2>Summary</h2>", markdown_html(summary_table(doc))]
+    by_stem, placed = {Path(p).stem: Path(p) for p in plots}, set()
     for scenario, records in _by_scenario(doc).items():
-        parts += [f"<h2>{html.escape(scenario)}</h2>", _table_html(report.scenario_table(records))]
-    if plots:
-        parts.append("<h2>Plots</h2>")
-    for p in plots:
-        data = base64.b64encode(p.read_bytes()).decode()
-        parts.append(f"<figure><img alt='{html.escape(p.stem)}' src='data:image/png;base64,{data}'>"
-                     f"<figcaption>{html.escape(p.stem)}</figcaption></figure>")
+        own = [f"{kind}_{_name(scenario)}" for kind in PLOT_KINDS if f"{kind}_{_name(scenario)}" in by_stem]
+        placed.update(own)
+        # each scenario leads with its plots: people look before they read the table
+        parts += [f"<h2 id='{html.escape(_name(scenario))}'>{html.escape(scenario)}</h2>",
+                  *(_figure(by_stem[stem]) for stem in own), markdown_html(report.scenario_table(records))]
+    rest = [p for stem, p in by_stem.items() if stem not in placed]
+    if rest:
+        parts.append("<h2>Across scenarios</h2>")
+    parts += [_figure(p) for p in rest]
     viewers = sorted(Path(p) for p in (pages if pages is not None else out_dir.glob("viewer_*.html"))
                      if Path(p).name.startswith("viewer_"))
     if viewers:
