@@ -63,3 +63,19 @@ def test_a_run_is_estimated_from_its_recorded_costs(cache):
     line = estimated_duration(cases, workers=2)
     assert line.startswith("estimated 50 s for 3 case(s)") and "1 case(s) never ran here" in line  # the longest bounds it
     assert estimated_duration(cases[:2], workers=1).startswith("estimated 80 s")
+
+
+def test_the_eta_scales_the_recorded_costs_left_by_the_pace_so_far(monkeypatch):
+    import io
+
+    from trhbench.run import execution
+
+    now = [0.0]
+    monkeypatch.setattr(execution.time, "monotonic", lambda: now[0])
+    bar = execution.Progress(3, stream=io.StringIO(), expected_s=60.0)  # three cases costing 5, 25 and 30 s
+    now[0] = 10.0  # the first case finishes at 10 s
+    bar.update({"status": "ok", "scenario": "a-v1", "backend": "x", "settings": {}}, expected_s=5.0)
+    # 10 s for a case recorded at 5 s: twice as slow, so the 55 s left take 110 s
+    assert bar.eta() == "110 s"
+    throughput = execution.Progress(3, stream=io.StringIO())  # no recorded costs: cases per second
+    assert throughput.expected_left is None

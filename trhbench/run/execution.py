@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 import shutil
 import signal
@@ -143,10 +144,13 @@ def _remove(path: Path) -> None:
 class Progress:
     """Cases done, failed and an ETA on stderr: a tqdm bar on a terminal, plain lines otherwise."""
 
-    def __init__(self, total: int, done: int = 0, stream=None):
+    def __init__(self, total: int, done: int = 0, stream=None, expected_s: float | None = None):
+        """expected_s: the recorded costs [s] of the cases still to run, summed (None: unknown);
+        the ETA then scales what is left of it by how the finished cases compared with theirs."""
         self.stream = stream or sys.stderr
         self.total, self.done, self.failed = total, done, 0
         self.started, self.fresh = time.monotonic(), 0
+        self.expected_left, self.expected_done = expected_s, 0.0
         self.bar = None
         if self.stream.isatty():
             try:
@@ -155,8 +159,11 @@ class Progress:
                 return
             self.bar = tqdm(total=total, initial=done, file=self.stream, unit="case", dynamic_ncols=True)
 
-    def update(self, record: dict) -> None:
+    def update(self, record: dict, expected_s: float | None = None) -> None:
+        """One more case finished; expected_s: its recorded cost [s], if any."""
         self.done, self.fresh = self.done + 1, self.fresh + 1
+        if self.expected_left is not None and expected_s is not None:
+            self.expected_left, self.expected_done = max(0.0, self.expected_left - expected_s), self.expected_done + expected_s
         self.failed += record["status"] in ("failed", "timeout")
         if self.bar is None:
             print(f"[{self.done}/{self.total}] {describe(record)} | failed {self.failed}, ETA {self.eta()}",
@@ -168,10 +175,14 @@ class Progress:
         self.bar.update(1)
 
     def eta(self) -> str:
-        """Remaining time from this session's throughput."""
+        """Remaining time: the recorded costs still to come, at the pace the finished cases kept
+        against theirs; without recorded costs, this session's throughput in cases."""
         if not self.fresh:
             return "?"
-        return _duration((time.monotonic() - self.started) / self.fresh * (self.total - self.done))
+        elapsed = time.monotonic() - self.started
+        if self.expected_left is not None and self.expected_done > 0:
+            return _duration(elapsed / self.expected_done * self.expected_left)
+        return _duration(elapsed / self.fresh * (self.total - self.done))
 
     def close(self) -> None:
         if self.bar is not None:
@@ -322,15 +333,17 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
         try:
             gate.open()  # from here a signal stops the run and what is finished is written
             refs.update(_references(cases, scenarios, workers, scheduler))
+            expected = dict(zip(todo, costs.estimates([cases[i] for i in todo])))
             estimate = estimated_duration([cases[i] for i in todo], 1 if scheduler else workers)
             if estimate:
                 print(estimate, file=sys.stderr)
-            bar = Progress(len(cases), len(cases) - len(todo))
+            known = math.inf not in expected.values()  # one case never run here: its share of the ETA is unknown
+            bar = Progress(len(cases), len(cases) - len(todo), expected_s=sum(expected.values()) if known else None)
             # the journal starts with what is already finished, replaced atomically: an interrupt here loses nothing
             results.atomic_write(run_dir / JOURNAL, "".join(results.dumps(r) + "\n" for r in [*others, *slots] if r))
             with open(run_dir / JOURNAL, "a", encoding="utf-8") as journal:
                 started = time.monotonic()
-                complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch)
+                complete = _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch, expected)
                 info["critical_path"] = critical_path([slots[i] for i in todo], time.monotonic() - started,
                                                       workers if not scheduler else None)
             gate.close()
@@ -432,14 +445,14 @@ def _old_references(run_dir: Path, others: list[dict]) -> dict:
     return {k: v for k, v in refs.items() if k in keys}
 
 
-def _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch) -> bool:
+def _run_into(slots, todo, cases, journal, bar, workers, scheduler, batch, expected=None) -> bool:
     """Fill slots[todo] as cases finish, appending each record to the journal; True when all finished."""
     with closing(iter_cases([cases[i] for i in todo], workers, scheduler, batch)) as finished:
         for j, record in finished:
             slots[todo[j]] = record
             journal.write(results.dumps(record) + "\n")
             journal.flush()
-            bar.update(record)
+            bar.update(record, (expected or {}).get(todo[j]))
     return True
 
 
