@@ -28,7 +28,8 @@ from trhbench.reference import model
 from trhbench.spec import units
 from trhbench.spec.fields import Choice, Integer, Quantity
 
-_TAICHI = {"generation": 0}  # this process's ti.init: "want" {arch, precision}, "got" arch, "generation"
+# this process's ti.init: "want" {arch, precision}, "got" arch, "generation", and the "live" built instances
+_TAICHI = {"generation": 0, "live": 0}
 MAX_BOXES = 8  # obstacles a compiled kernel holds; more raise Unsupported
 SWEEPS = 4  # Gauss-Seidel sweeps of the particle contacts per step (warm started)
 BLOCK = 64  # steps per launch in the serial schedule (the actuator is linearised in the tip angle within one)
@@ -130,6 +131,9 @@ class TaichiMpm(Backend):
             self.precision = "f64" if sc.fluid_loads_matter else "f32"
         arch, note = _init_taichi(st["arch"], self.precision)
         self.arch, self.generation = arch, _TAICHI["generation"]
+        if not getattr(self, "live", False):  # a rebuilt instance is still one
+            _TAICHI["live"] += 1
+            self.live = True
         self.serial = st["schedule"] == "serial" or (st["schedule"] == "auto" and arch == "cpu")
         self.notes.append(f"taichi arch {arch} (asked {st['arch']}), {self.precision} (asked {st['precision']})")
         if note:
@@ -413,4 +417,17 @@ class TaichiMpm(Backend):
         return {"particles": int(self.n_particles), "particle_steps_per_s": float(rate)}
 
     def close(self) -> None:
-        """Fields stay with the process's Taichi runtime (one init per process); nothing to release."""
+        """The last live instance of the process finalises Taichi: its offline kernel cache is written
+        then. A worker process ends with os._exit, which skips Taichi's own finalise at exit, so no
+        later case found its kernels and each paid the JIT again (measured: 5.9 s of a 7.7 s setup
+        on fold_inflation, against 1.6 s with the cache). The next build initialises Taichi afresh."""
+        if not getattr(self, "live", False):
+            return
+        self.live = False
+        _TAICHI["live"] -= 1
+        if _TAICHI["live"] == 0 and "want" in _TAICHI and self.generation == _TAICHI["generation"]:
+            import taichi as ti
+
+            ti.reset()
+            del _TAICHI["want"]
+            _TAICHI["generation"] += 1

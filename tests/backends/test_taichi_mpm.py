@@ -275,3 +275,21 @@ def test_tip_presses_on_the_cube_as_the_reference():
     assert abs(tip / ref.tip_angle - 1) < 0.02
     assert abs(np.linalg.norm(force) / np.linalg.norm(ref.contact_force) - 1) < 0.03
     assert abs(force[0]) < 1e-3 * abs(force[2])  # frictionless on a horizontal face
+
+
+def test_the_last_closed_instance_finalises_taichi_so_its_kernel_cache_is_written():
+    """A worker ends with os._exit, which skips Taichi's finalise at exit (where it writes the
+    offline kernel cache): closing the process's last live instance finalises it instead, and the
+    next build initialises Taichi again."""
+    from trhbench.backends import taichi_mpm
+
+    sc = spec.load("fold_inflation")
+    with Session(sc, "taichi_mpm", quick=True) as first:  # entering builds
+        with Session(sc, "taichi_mpm", quick=True):
+            pass
+        assert "want" in taichi_mpm._TAICHI  # one instance still lives: its fields stay
+        first.step_to(0.01)
+        generation = taichi_mpm._TAICHI["generation"]
+    assert "want" not in taichi_mpm._TAICHI and taichi_mpm._TAICHI["generation"] == generation + 1
+    with Session(sc, "taichi_mpm", quick=True) as again:
+        assert np.isfinite(again.step_to(0.01)["tip_angle_rad"])
