@@ -16,6 +16,7 @@ import numpy as np
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.backends.contract_cases import BOX_13, knife
+from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import units
@@ -56,6 +57,49 @@ def _spectral_radius(omega, zeta, dt: float) -> float:
     det = 1 / b
     disc = np.sqrt((trace**2 - 4 * det).astype(complex))
     return float(np.max(np.abs(np.concatenate([(trace + disc) / 2, (trace - disc) / 2]))))
+
+
+def _rod_fluid(xpos, v, a, drag_coef, added, m_a, out):
+    """`MujocoRod.fluid_forces` in loop form for numba (the same equations, `gyroscopic` included
+    when m_a > 0): xpos (n + 2, 3) all flex vertices [m], v and a (n, 3) the free vertices'
+    velocities and accelerations, drag_coef (n,) [kg/m] and added (n,) [kg] per vertex cell; fills
+    out (n, 3) [N]."""
+    n = v.shape[0]
+    ux, uz, ln, vn = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        j = i + 3 if i < n - 1 else i + 2  # flex vertex i + 2's central chord; the last edge at the tip
+        dx, dz = xpos[j, 0] - xpos[i + 1, 0], xpos[j, 2] - xpos[i + 1, 2]
+        ln[i] = math.hypot(dx, dz)
+        ux[i], uz[i] = dx / ln[i], dz / ln[i]
+        vn[i] = v[i, 0] * uz[i] - v[i, 2] * ux[i]
+        drag = drag_coef[i] * abs(vn[i]) * vn[i]
+        along = added[i] * (a[i, 0] * ux[i] + a[i, 2] * uz[i])
+        out[i, 0] = ux[i] * along + uz[i] * drag
+        out[i, 2] = uz[i] * along - ux[i] * drag
+        out[i, 1] = a[i, 1] * added[i]
+    if m_a == 0.0:
+        return
+    for i in range(n):
+        hi, lo = (i + 1, i - 1) if i < n - 1 else (i, i - 1)  # chord velocity: free-vertex rows (-1: a pinned vertex)
+        dvx = v[hi, 0] - (v[lo, 0] if lo >= 0 else 0.0)
+        dvz = v[hi, 2] - (v[lo, 2] if lo >= 0 else 0.0)
+        g = added[i] * (dvx * uz[i] - dvz * ux[i]) / ln[i]
+        vt = v[i, 0] * ux[i] + v[i, 2] * uz[i]
+        out[i, 0] += g * (vt * uz[i] + vn[i] * ux[i])
+        out[i, 2] += g * (vn[i] * uz[i] - vt * ux[i])
+    for j in range(n):  # free edge j, from vertex j + 1 (the clamp vertex for j = 0) to vertex j + 2
+        ex, ez = xpos[j + 2, 0] - xpos[j + 1, 0], xpos[j + 2, 2] - xpos[j + 1, 2]
+        le = math.hypot(ex, ez)
+        tx, tz = ex / le, ez / le
+        mx = (v[j, 0] + (v[j - 1, 0] if j > 0 else 0.0)) / 2
+        mz = (v[j, 2] + (v[j - 1, 2] if j > 0 else 0.0)) / 2
+        couple = -m_a * le * (mx * tz - mz * tx) * (mx * tx + mz * tz)
+        px, pz = couple / le * tz, -couple / le * tx
+        out[j, 0] += px
+        out[j, 2] += pz
+        if j > 0:
+            out[j - 1, 0] -= px
+            out[j - 1, 2] -= pz
 
 
 class _Mujoco(Backend):
@@ -283,6 +327,9 @@ class MujocoRod(_Mujoco):
         self.drag_coef = -physics.drag_factor(self.scenario) * self.cell  # F = coef |vn| vn [N], coef < 0
         self.added = self.m_a * self.cell
         self.vert_vel = np.zeros((n + 2, 2))  # (x, z) velocities of all flex vertices; the pinned two stay 0
+        self.fluid_kernel = compiled(_rod_fluid) if self.fluid else None  # None: the NumPy path of fluid_forces
+        if self.fluid_kernel is not None:  # compile (or load from numba's cache) inside the timed setup
+            self.fluid_kernel(self.xpos, self.qvel, self.qacc, self.drag_coef, self.added, self.m_a, self.fluid_out)
 
     def stiffen_clamp_cell(self) -> None:
         """Springs EI/l^3 on the first free vertex's z (and EI_y/l^3 on its y) slide: with the clamp at
@@ -360,6 +407,9 @@ class MujocoRod(_Mujoco):
         Munk couple -m_a v_n v_t per length, lumped per edge as a force pair across it.
         """
         p, u, out = self.xpos, self.chord, self.fluid_out
+        if self.fluid_kernel is not None:
+            self.fluid_kernel(p, self.qvel, self.qacc, self.drag_coef, self.added, self.m_a, out)
+            return out
         np.subtract(p[3:, ::2], p[1:-2, ::2], out=u[:-1])
         np.subtract(p[-1, ::2], p[-2, ::2], out=u[-1])
         length = np.hypot(u[:, 0], u[:, 1])
