@@ -102,6 +102,33 @@ def _rod_fluid(xpos, v, a, drag_coef, added, m_a, out):
             out[j - 1, 2] -= pz
 
 
+def _chain_fluid(q, qd, tangent, acc, gravity, lengths, added, gauss_s, gauss_kw, force, torque):
+    """`MujocoChain.fluid_loads` in loop form for numba (the same equations, in the same order): per
+    link its force at the centre, force (n, 3) [N], and torque about +y, torque (n,) [N*m]; gauss_s
+    (n, 3) the Gauss points' distances from the joint [m], gauss_kw (n, 3) their drag per |v_n| v_n [kg/m]."""
+    phi = w = vx = vz = 0.0
+    for k in range(q.shape[0]):
+        ln, a = lengths[k], added[k]
+        phi, w = phi + q[k], w + qd[k]
+        c, s = math.cos(phi), math.sin(phi)
+        vn0, vt = -s * vx - c * vz, c * vx - s * vz
+        drag = couple = 0.0
+        for j in range(3):
+            vn = vn0 + w * gauss_s[k, j]
+            f = gauss_kw[k, j] * abs(vn) * vn
+            drag, couple = drag + f, couple + f * (gauss_s[k, j] - ln / 2)
+        vnc = vn0 + w * gauss_s[k, 1]  # the middle Gauss point is the link centre
+        g = a * w
+        ft, fn = g * vnc, drag + g * vt
+        tx, ty, tz = tangent[k, 0], tangent[k, 1], tangent[k, 2]
+        lag = a * (acc[k] + tx * gravity[0] + ty * gravity[1] + tz * gravity[2])
+        force[k, 0] = lag * tx + (ft * c - fn * s)
+        force[k, 1] = lag * ty
+        force[k, 2] = lag * tz - (ft * s + fn * c)
+        torque[k] = couple - a * vt * vnc
+        vx, vz = vx - ln * w * s, vz - ln * w * c
+
+
 class _Mujoco(Backend):
     """Shared build/advance/contact machinery; subclasses write the XML and the per-step loads."""
 
@@ -564,6 +591,10 @@ class MujocoChain(_Mujoco):
         self.links = [(ln, a, [(g, -self.drag_k * gw, g - ln / 2) for g, gw in zip(gs, gws)])
                       for ln, a, gs, gws in zip(self.lengths.tolist(), self.added.tolist(),
                                                 self.gauss_s.tolist(), self.gauss_w.tolist())]
+        self.gauss_kw = np.array([[kw for _, kw, _ in points] for _, _, points in self.links]).reshape(n, 3)
+        self.fluid_kernel = compiled(_chain_fluid) if self.fluid else None  # None: the float loop of fluid_loads
+        if self.fluid_kernel is not None:  # compile (or load from numba's cache) inside the timed setup
+            self.fluid_loads()
 
     def stable_timestep(self) -> None:
         """Halve dt until every joint mode is stable: implicitfast integrates the joint damping
@@ -646,9 +677,14 @@ class MujocoChain(_Mujoco):
         integrated over the link: m_a l w (v_t n + v_nc t) at the centre (v_nc the centre's normal
         velocity) and the couple -m_a l v_t v_nc.
 
-        Plain floats in one loop: for the chain's few links this costs half what NumPy's per-call
+        Compiled (`_chain_fluid`, the same loop): engine share 0.26 -> 0.54 on underwater_drag. Without
+        numba, plain floats in one loop: for the chain's few links this costs half what NumPy's per-call
         overhead does (docs/backends/mujoco.md), and it grows with the links as mj_step does.
         """
+        if self.fluid_kernel is not None:
+            self.fluid_kernel(self.qpos, self.qvel, self.tangent, self.acc[:, 0], self.gravity, self.lengths,
+                              self.added, self.gauss_s, self.gauss_kw, self.xfrc, self.xtrq[:, 1])
+            return
         q, qd = self.qpos.tolist(), self.qvel.tolist()
         frames, acc, (gx, gy, gz) = self.tangent.tolist(), self.acc[:, 0].tolist(), self.gravity.tolist()
         phi = w = vx = vz = 0.0  # running link angle, spin and joint velocity V_k (x, z)

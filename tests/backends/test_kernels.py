@@ -17,7 +17,8 @@ from trhbench.testing.scenarios import moment_scenario
 
 # backends whose per-step work has a compiled kernel with a NumPy twin (pyelastica's needs numba itself)
 WITH_FALLBACK = {"pybullet_chain": "trhbench.backends.pybullet", "pymunk": "trhbench.backends.pymunk",
-                 "exudyn_beam": "trhbench.backends.exudyn", "mujoco_rod": "trhbench.backends.mujoco"}
+                 "exudyn_beam": "trhbench.backends.exudyn", "mujoco_rod": "trhbench.backends.mujoco",
+                 "mujoco_chain": "trhbench.backends.mujoco"}
 BOX = '[[obstacles]]\nsize = ["20 mm", "40 mm", "20 mm"]\nposition = ["80 mm", "0 mm", "-16 mm"]\n'
 CASES = {"air": dict(), "sea water": dict(env='medium = "sea_water"', gravity="[0, 0, -9.81]", obstacles=BOX)}
 
