@@ -58,11 +58,11 @@ def test_a_run_is_estimated_from_its_recorded_costs(cache):
     from trhbench.run.execution import estimated_duration
 
     cases = [Case("a.toml", "x"), Case("b.toml", "x"), Case("c.toml", "y")]
-    assert estimated_duration(cases, workers=2) is None  # nothing ran here yet
+    assert estimated_duration(costs.estimates(cases), workers=2) is None  # nothing ran here yet
     costs.record([(cases[0], {"process_s": 30.0}), (cases[1], {"process_s": 50.0})])
-    line = estimated_duration(cases, workers=2)
+    line = estimated_duration(costs.estimates(cases), workers=2)
     assert line.startswith("estimated 50 s for 3 case(s)") and "1 case(s) never ran here" in line  # the longest bounds it
-    assert estimated_duration(cases[:2], workers=1).startswith("estimated 80 s")
+    assert estimated_duration(costs.estimates(cases[:2]), workers=1).startswith("estimated 80 s")
 
 
 def test_the_eta_scales_the_recorded_costs_left_by_the_pace_so_far(monkeypatch):

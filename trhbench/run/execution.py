@@ -333,8 +333,8 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
         try:
             gate.open()  # from here a signal stops the run and what is finished is written
             refs.update(_references(cases, scenarios, workers, scheduler))
-            expected = dict(zip(todo, costs.estimates([cases[i] for i in todo])))
-            estimate = estimated_duration([cases[i] for i in todo], 1 if scheduler else workers)
+            expected = dict(zip(todo, costs.estimates([cases[i] for i in todo])))  # costs.json read once
+            estimate = estimated_duration(list(expected.values()), 1 if scheduler else workers)
             if estimate:
                 print(estimate, file=sys.stderr)
             known = math.inf not in expected.values()  # one case never run here: its share of the ETA is unknown
@@ -368,17 +368,17 @@ def _execute(cases, run_dir, scenarios, workers, scheduler, resume, command, bat
     return records, complete
 
 
-def estimated_duration(cases: list[Case], workers: int) -> str | None:
-    """A line estimating the cases' wall time from the costs they recorded when they last ran
-    (None when none of them has run here). Summed process time over the workers: a lower bound
-    where one long case dominates."""
-    cost = [c for c in costs.estimates(cases) if c != float("inf")]
+def estimated_duration(estimates: list[float], workers: int) -> str | None:
+    """A line estimating the wall time of cases whose `costs.estimates` [s] these are (infinite: never
+    ran here); None when none has run here. The summed cost over the workers, or the longest case
+    where it is longer."""
+    cost = [c for c in estimates if c != math.inf]
     if not cost:
         return None
     seconds = max(sum(cost) / max(1, workers), max(cost))
-    unknown = len(cases) - len(cost)
+    unknown = len(estimates) - len(cost)
     tail = f"; {unknown} case(s) never ran here and are not counted" if unknown else ""
-    return f"estimated {_duration(seconds)} for {len(cases)} case(s), from the costs of their last runs{tail}"
+    return f"estimated {_duration(seconds)} for {len(estimates)} case(s), from the costs of their last runs{tail}"
 
 
 def _duration(seconds: float) -> str:
