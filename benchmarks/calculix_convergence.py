@@ -13,10 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from trhbench import spec
@@ -56,19 +54,17 @@ def grasp(tip: str, nu: float) -> dict:
 
 def chambered_rows(nu: float) -> tuple[list[str], float]:
     """Tip angle of the chambered finger (gravity off) at PRESSURES against the end-cap model, and ccx's wall [s]."""
-    from trhbench.backends.calculix import _blocks
-    from trhbench.interop import abaqus
+    from trhbench.interop import abaqus, ccx
 
     base = spec.load(spec.resolve("fold_inflation"))
     sc = dataclasses.replace(base, finger=dataclasses.replace(base.finger, poisson_ratio=nu),
                              environment=dataclasses.replace(base.environment, gravity=(0.0, 0.0, 0.0)))
     lines, grid, _ = abaqus.chambered_deck_lines(sc, CHAMBER_MESH, PRESSURES)
     with tempfile.TemporaryDirectory() as tmp:
-        Path(tmp, "ch.inp").write_text("\n".join(lines) + "\n")
-        start = time.perf_counter()
-        subprocess.run(["ccx", "-i", "ch"], cwd=tmp, capture_output=True, check=True)
-        wall = time.perf_counter() - start
-        blocks = _blocks(Path(tmp, "ch.dat").read_text())
+        proc, wall = ccx.run("\n".join(lines) + "\n", Path(tmp), job="ch", timeout=3600)
+        if proc.returncode:
+            raise RuntimeError("ccx failed on the chambered deck: " + ccx.errors(proc.stdout, Path(tmp), "ch"))
+        blocks = ccx.blocks(Path(tmp, "ch.dat").read_text())
     out = []
     for step, p in enumerate(PRESSURES, start=1):
         disp = blocks[float(step)][("displacements", "NFINGER")]

@@ -12,17 +12,15 @@ elastica M L / EI (element plus engine error). The measured blocks of results/sa
 from __future__ import annotations
 
 import math
-import re
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from trhbench import spec
 from trhbench.backends import registry
+from trhbench.interop import abaqus, ccx
 from trhbench.physics.mesh import strip_tet_mesh
 from trhbench.run import runner
 from trhbench.studies.convergence import Block, main, scenario_file
@@ -64,7 +62,7 @@ def c3d4_deck(finger, shape, moment: float) -> str:
     lines += [f"{ref}, {finger.length:.12g}, 0, 0", f"{rot}, {finger.length:.12g}, 0, 0"]
     lines += ["*ELEMENT, TYPE=C3D4, ELSET=EFINGER"] + [f"{k + 1}, " + ", ".join(str(v + 1) for v in t)
                                                        for k, t in enumerate(tets)]
-    lines += _nset("ROOT", root) + _nset("TIP", tip) + _nset("ROTN", [rot])
+    lines += abaqus.nset("ROOT", root) + abaqus.nset("TIP", tip) + abaqus.nset("ROTN", [rot])
     lines += ["*MATERIAL, NAME=TPU", "*ELASTIC", f"{finger.youngs_modulus:.9g}, {finger.poisson_ratio:.9g}",
               "*SOLID SECTION, ELSET=EFINGER, MATERIAL=TPU", f"*RIGID BODY, NSET=TIP, REF NODE={ref}, ROT NODE={rot}",
               "*BOUNDARY", "ROOT, 1, 3", f"{rot}, 1, 1", f"{rot}, 3, 3",  # planar: no twist, no out-of-plane tilt
@@ -97,7 +95,7 @@ def c3d4_active_deck(finger, shape, moment: float) -> str:
     lines = ["*NODE"] + [f"{i + 1}, {x:.12g}, {y:.12g}, {z:.12g}" for i, (x, y, z) in enumerate(points)]
     lines += ["*ELEMENT, TYPE=C3D4, ELSET=EFINGER"] + [f"{k + 1}, " + ", ".join(str(v + 1) for v in t)
                                                        for k, t in enumerate(tets)]
-    lines += _nset("ROOT", root) + _nset("TIP", tip) + _nset("NALL", range(1, len(points) + 1))
+    lines += abaqus.nset("ROOT", root) + abaqus.nset("TIP", tip) + abaqus.nset("NALL", range(1, len(points) + 1))
     lines += ["*MATERIAL, NAME=TPU", "*ELASTIC", f"{finger.youngs_modulus:.9g}, {nu:.9g}",
               "*EXPANSION, TYPE=ORTHO, ZERO=0", f"1.0, {-nu:.9g}, {-nu:.9g}",
               "*SOLID SECTION, ELSET=EFINGER, MATERIAL=TPU", "*INITIAL CONDITIONS, TYPE=TEMPERATURE", "NALL, 0.0",
@@ -112,39 +110,27 @@ def ccx_active_tip(finger, shape, moment: float) -> tuple[float, float]:
     and the length change of the tip face's centre [m]."""
     points, _ = strip_tet_mesh(finger.length, finger.width, finger.thickness, *shape)
     tip = np.flatnonzero(points[:, 0] >= finger.length - 1e-12)
-    with tempfile.TemporaryDirectory(prefix="trhbench-c3d4a-") as tmp:
-        Path(tmp, "finger.inp").write_text(c3d4_active_deck(finger, shape, moment))
-        subprocess.run(["ccx", "-i", "finger"], cwd=tmp, capture_output=True, text=True, timeout=600,
-                       check=True, env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin:/usr/local/bin"})
-        dat = Path(tmp, "finger.dat").read_text()
-    block = re.split(r"displacements \(vx,vy,vz\) for set TIP and time", dat)[-1].split("\n")[1:]
-    u = np.array([[float(v) for v in line.split()[1:4]] for line in block if line.strip()][:len(tip)])
+    u = _last_displacements(c3d4_active_deck(finger, shape, moment), "TIP")[0][:len(tip), 1:4]
     face = (points[tip] + u)[:, [0, 2]]
     normal = np.linalg.svd(face - face.mean(axis=0))[2][-1]
     normal = normal if normal[0] > 0 else -normal
     return math.atan2(-normal[1], normal[0]), float(u[:, 0].mean())
 
 
-def _nset(name: str, ids) -> list[str]:
-    ids = [str(i) for i in ids]
-    return [f"*NSET, NSET={name}"] + [", ".join(ids[k:k + 16]) for k in range(0, len(ids), 16)]
-
-
 def ccx_tip_angle(finger, shape, moment: float) -> tuple[float, float]:
     """The C3D4 static tip rotation about +y [rad] (the rotation node's dof 2) and ccx's wall time [s]."""
+    rows, wall = _last_displacements(c3d4_deck(finger, shape, moment), "ROTN")
+    return float(rows[0, 2]), wall
+
+
+def _last_displacements(deck: str, node_set: str):
+    """ccx on the deck: the rows (node, u_x, u_y, u_z) of node_set at the last time, and ccx's wall time [s]."""
     with tempfile.TemporaryDirectory(prefix="trhbench-c3d4-") as tmp:
-        Path(tmp, "finger.inp").write_text(c3d4_deck(finger, shape, moment))
-        t0 = time.perf_counter()
-        subprocess.run(["ccx", "-i", "finger"], cwd=tmp, capture_output=True, text=True, timeout=600,
-                       check=True, env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin:/usr/local/bin"})
-        wall = time.perf_counter() - t0
-        dat = Path(tmp, "finger.dat").read_text()
-    blocks = re.split(r"displacements \(vx,vy,vz\) for set ROTN and time", dat)
-    if len(blocks) < 2:
-        raise RuntimeError("ccx wrote no rotation of the tip: " + dat[-500:])
-    last = blocks[-1].split("\n")
-    row = next(line for line in last[1:] if line.strip())
-    return float(row.split()[2]), wall
+        proc, wall = ccx.run(deck, Path(tmp))
+        found = ccx.blocks(Path(tmp, "finger.dat").read_text()) if Path(tmp, "finger.dat").exists() else {}
+        if proc.returncode or not found or ("displacements", node_set) not in found[max(found)]:
+            raise RuntimeError(f"ccx wrote no displacements of {node_set}: " + ccx.errors(proc.stdout, Path(tmp)))
+    return found[max(found)][("displacements", node_set)], wall
 
 
 def rows(ctx) -> list[dict]:

@@ -102,7 +102,8 @@ def _element_lines(first_id: int, elements) -> list[str]:
     return out
 
 
-def _nset(name: str, ids) -> list[str]:
+def nset(name: str, ids) -> list[str]:
+    """A *NSET card of the node ids."""
     return [f"*NSET, NSET={name}", *_id_lines(ids)]
 
 
@@ -182,8 +183,8 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict) -> t
     if len(wedges):  # the rounded cap: rigid with the tip, outside ELSET FINGER (no weight, not reported)
         lines += ["*ELEMENT, TYPE=C3D6, ELSET=CAP", *_element_lines(first_wedge, wedges)]
     tip = mesh.nodes_where(0, mesh.shape[0] * mesh.step)
-    lines += _nset("NFINGER", range(1, mesh.n_nodes + 1)) + _nset("BASE", mesh.nodes_where(0, 0))
-    lines += _nset("TIP", [*tip, *ids.cap_nodes]) + _nset("TIPREF", sorted({ids.ref_node, ids.rot_node}))
+    lines += nset("NFINGER", range(1, mesh.n_nodes + 1)) + nset("BASE", mesh.nodes_where(0, 0))
+    lines += nset("TIP", [*tip, *ids.cap_nodes]) + nset("TIPREF", sorted({ids.ref_node, ids.rot_node}))
     lines += _material(scenario, settings["material"]) + ["*SOLID SECTION, ELSET=FINGER, MATERIAL=TPU"]
     lines += ["*SOLID SECTION, ELSET=CAP, MATERIAL=TPU"] if len(wedges) else []
     lines += _rigid_tip(ids, dialect)
@@ -210,7 +211,7 @@ def _obstacle_model(scenario: Scenario, mesh: FingerMesh, first_node: int) -> li
         nodes = range(first_node + 8 * i, first_node + 8 * i + 8)
         eid = n_elem + 1 + i
         lines += [f"*ELEMENT, TYPE=C3D8, ELSET=OBSTE{i + 1}", _element_lines(eid, [nodes])[0]]
-        lines += _nset(f"OBST{i + 1}", nodes)
+        lines += nset(f"OBST{i + 1}", nodes)
         lines += [f"*SOLID SECTION, ELSET=OBSTE{i + 1}, MATERIAL=TPU"]
         lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT"] + [f"{eid}, {s}" for s in _FACES]
     return lines
@@ -380,7 +381,7 @@ def chambered_deck_lines(scenario: Scenario, shape, pressures, material: str = "
     lines = ["*HEADING", f"trhbench chambered {scenario.id}", "*NODE"]
     lines += [f"{n}, {x:.12g}, {y:.12g}, {z:.12g}" for n, (x, y, z) in zip(used, mesh.coords[used - 1])]
     lines += ["*ELEMENT, TYPE=C3D8I, ELSET=FINGER", *_element_lines_ids(solid + 1, mesh.elements[solid])]
-    lines += _nset("NFINGER", used) + _nset("BASE", mesh.nodes_where(0, 0))
+    lines += nset("NFINGER", used) + nset("BASE", mesh.nodes_where(0, 0))
     lines += _material(scenario, material) + ["*SOLID SECTION, ELSET=FINGER, MATERIAL=TPU", "*BOUNDARY", "BASE, 1, 3"]
     walls = _chamber_walls(mesh, hollow)
     for p in pressures:
