@@ -41,9 +41,7 @@ def run(deck: str, workdir: Path, job: str = "finger", threads: int = 1, timeout
                               timeout=timeout)
     except subprocess.TimeoutExpired:
         raise RuntimeError(f"ccx ran past its timeout of {timeout:g} s") from None
-    finally:
-        seconds = time.perf_counter() - start
-    return proc, seconds
+    return proc, time.perf_counter() - start
 
 
 def increments(sta: Path) -> int:
