@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.base import Backend, Observation, Unsupported, claims
 from trhbench.backends.contract_cases import BOX_13
 from trhbench.physics.torque import ModelRangeError
 from trhbench.reference import model
@@ -26,14 +26,10 @@ class QuasiStaticElastica(Backend):
     models_out_of_plane_gravity = False
     why_not = {"models_out_of_plane_gravity": "the reference is planar"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.01},
-        "hydrostatics": {"tip_angle_error_pct": 0.01},
-        "narrow_support": {"tip_angle_error_pct": 0.01, "contact_force_error_pct": 0.01},
-        "frictional_support": {"tip_angle_error_pct": 0.01, "contact_force_error_pct": 0.01},
-        "tip_on_face": {"tip_angle_error_pct": 0.01, "contact_force_error_pct": 0.01},
-        "frictional_tip": {"tip_angle_error_pct": 0.01, "contact_force_error_pct": 0.01},
-    }
+    validation_claims = claims(
+        tip=dict(free_bending=0.01, hydrostatics=0.01, narrow_support=0.01, frictional_support=0.01, tip_on_face=0.01, frictional_tip=0.01),
+        force=dict(narrow_support=0.01, frictional_support=0.01, tip_on_face=0.01, frictional_tip=0.01),
+    )
     validation_unsupported = {
         "motion_in_fluid": "quasi-static: no inertia, drag or added mass (traj RMS 13 % median on seed 1); it is the static reference, not a dynamic model",
     }
@@ -91,11 +87,10 @@ class ConstantCurvatureLagrangian(Backend):
     why_not = {"models_obstacles": "the constant-curvature model (seed §3.2) has no contact",
                "models_out_of_plane_gravity": "the model is planar"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 7},
-        "hydrostatics": {"tip_angle_error_pct": 2},
-        "motion_in_fluid": {"traj_rms_error_pct": 20, "traj_max_dev_deg": 15},
-    }
+    validation_claims = claims(
+        tip=dict(free_bending=7, hydrostatics=2),
+        traj=dict(motion_in_fluid=(20, 15)),
+    )
     contract = {  # dynamic: settled after 2 s
         "arc": [dict(settings={}, scenario=dict(moment="5 mN*m", duration=2.0, interval=0.1), tip=1e-6, shape=1e-6)],
         "propped": [],  # no contact: refused in (c)

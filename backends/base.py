@@ -85,6 +85,28 @@ class _Outside:
         self.clock.s -= time.perf_counter() - self._t0
 
 
+
+# the metrics a validation claim may bound, by the short names `claims` takes
+CLAIM_METRICS = {"tip": ("tip_angle_error_pct",), "force": ("contact_force_error_pct",),
+                 "traj": ("traj_rms_error_pct", "traj_max_dev_deg")}
+
+
+def claims(**by_metric: dict) -> dict:
+    """`validation_claims` ({family: {metric: bound}}) from {short metric: {family: bound}}: tip and
+    force [%]; traj a pair (trajectory RMS [%], largest deviation [deg])."""
+    unknown = sorted(set(by_metric) - set(CLAIM_METRICS))
+    if unknown:
+        raise TypeError(f"claims: unknown metric {', '.join(unknown)}; expected one of {', '.join(CLAIM_METRICS)}")
+    out: dict = {}
+    for short, bounds in by_metric.items():
+        for family, bound in bounds.items():
+            bound = bound if isinstance(bound, tuple) else (bound,)
+            if len(bound) != len(CLAIM_METRICS[short]):
+                raise TypeError(f"claims: {short}={family} takes {len(CLAIM_METRICS[short])} bound(s), got {bound}")
+            out.setdefault(family, {}).update(zip(CLAIM_METRICS[short], bound))
+    return out
+
+
 def fit_step(dt_s: float, interval_s: float) -> float:
     """The step to take [s]: `dt_s` where it divides the output interval `interval_s` (to 1e-9),
     else interval_s / n, the largest such step below dt_s, so that every output time is a step."""
@@ -241,6 +263,19 @@ CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
     "models_point_loads": "point loads ([[loads]])",
 }
 DECLARED = ("quasi_static", *CAPABILITIES, "reports_contact_force")  # every capability a class may declare
+
+
+class RodEngine(Backend):
+    """The capabilities the dynamic rod, beam and chain engines share: drag, added mass and
+    buoyancy; box obstacles with Coulomb friction and their net contact force; the contact envelope
+    (finger.contact_thickness); point loads. Planar (no out-of-plane gravity) unless a subclass says
+    otherwise; each subclass's docstring says how its engine models them."""
+
+    quasi_static = models_out_of_plane_gravity = False
+    models_drag = models_added_mass = models_buoyancy = True
+    models_obstacles = models_friction = reports_contact_force = True
+    models_contact_thickness = models_point_loads = True
+
 
 
 def needed_capabilities(cls, scenario: Scenario) -> list[str]:

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.base import Backend, Observation, RodEngine, Unsupported, claims
 from trhbench.backends.contract_cases import SLOPE, knife, ramp
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
@@ -34,29 +34,22 @@ EDGE_STICK = 0.1
 FIRST_LOAD_STEPS = 20  # load steps of the first static solve, which applies gravity and buoyancy
 
 
-class ExudynBeam(Backend):
+class ExudynBeam(RodEngine):
     """Clamped 2-D beam (Exudyn ObjectBeamGeometricallyExact2D or ObjectANCFCable2D)."""
 
     requires = ("exudyn",)
-    quasi_static, models_out_of_plane_gravity = False, False  # solver = "static" notes its own omissions
-    models_drag = models_added_mass = models_buoyancy = True
-    models_obstacles = models_friction = reports_contact_force = True
-    models_contact_thickness = True  # node spheres and edge faces sit finger.collision_radius from the axis
-    models_point_loads = True  # LoadForceVector on a body marker at the load's arclength, set every step
+    # solver = "static" notes its own omissions; node spheres and edge faces sit finger.collision_radius
+    # from the axis; a point load is a LoadForceVector on a body marker at its arclength, set every step
     why_not = {"models_out_of_plane_gravity": "a 2-D beam in the x–z plane cannot bend sideways"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.01},
-        "hydrostatics": {"tip_angle_error_pct": 0.01},
-        "motion_in_fluid": {"traj_rms_error_pct": 0.5, "traj_max_dev_deg": 0.5},
-        "narrow_support": {"tip_angle_error_pct": 2, "contact_force_error_pct": 1},
-        "tip_on_face": {"tip_angle_error_pct": 0.5, "contact_force_error_pct": 0.5},
-        # with friction_zone 1e-5 (issue 29; at 1e-3 the held friction crept: force p90 21 % and 14 %); the
-        # edges' friction is the corner circles' stick stiffness, which the zone does not touch
-        # frictional_tip's force on n = 100 (p90 0.41 %: 20 cases had put it at 0.31 %, and seed 2 read 0.47 %)
-        "frictional_tip": {"tip_angle_error_pct": 0.2, "contact_force_error_pct": 0.6},
-        "frictional_support": {"tip_angle_error_pct": 2, "contact_force_error_pct": 16},
-    }
+    # with friction_zone 1e-5 (issue 29; at 1e-3 the held friction crept: force p90 21 % and 14 %); the
+    # edges' friction is the corner circles' stick stiffness, which the zone does not touch
+    # frictional_tip's force on n = 100 (p90 0.41 %: 20 cases had put it at 0.31 %, and seed 2 read 0.47 %)
+    validation_claims = claims(
+        tip=dict(free_bending=0.01, hydrostatics=0.01, narrow_support=2, tip_on_face=0.5, frictional_tip=0.2, frictional_support=2),
+        force=dict(narrow_support=1, tip_on_face=0.5, frictional_tip=0.6, frictional_support=16),
+        traj=dict(motion_in_fluid=(0.5, 0.5)),
+    )
     settings_schema = {
         "element": Choice("ancf", "ancf: ObjectANCFCable2D (Euler–Bernoulli, cubic, like the elastica "
                           "reference); beam2d: ObjectBeamGeometricallyExact2D (linear, with the strip's "

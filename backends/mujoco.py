@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.base import Backend, Observation, RodEngine, Unsupported, claims
 from trhbench.backends.contract_cases import BOX_13, knife
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
@@ -129,16 +129,13 @@ def _chain_fluid(q, qd, tangent, acc, gravity, lengths, added, gauss_s, gauss_kw
         vx, vz = vx - ln * w * s, vz - ln * w * c
 
 
-class _Mujoco(Backend):
+class _Mujoco(RodEngine):
     """Shared build/advance/contact machinery; subclasses write the XML and the per-step loads."""
 
     requires = ("mujoco",)
     out_of_plane = ""  # note for gravity with a y component
-    quasi_static = False
-    models_drag = models_added_mass = models_buoyancy = True
-    models_obstacles = models_friction = reports_contact_force = True
     batch_safe = True  # no process-wide engine state: cases may share one worker process (runner.batches)
-    models_contact_thickness = True  # capsules and the tip sphere take finger.collision_radius
+    # capsules and the tip sphere take finger.collision_radius
 
     @classmethod
     def version(cls) -> str:
@@ -237,16 +234,12 @@ class MujocoRod(_Mujoco):
     """
 
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 2},
-        "hydrostatics": {"tip_angle_error_pct": 1},
-        "motion_in_fluid": {"traj_rms_error_pct": 7, "traj_max_dev_deg": 7},
-        "narrow_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 5},
-        "tip_on_face": {"tip_angle_error_pct": 7, "contact_force_error_pct": 15},
-        # with impratio 1e4 (issue 29; at 1 the held friction crept: force p90 50 % and 29 %)
-        "frictional_tip": {"tip_angle_error_pct": 4, "contact_force_error_pct": 11},
-        "frictional_support": {"tip_angle_error_pct": 5, "contact_force_error_pct": 20},
-    }
+    # with impratio 1e4 (issue 29; at 1 the held friction crept: force p90 50 % and 29 %)
+    validation_claims = claims(
+        tip=dict(free_bending=2, hydrostatics=1, narrow_support=3, tip_on_face=7, frictional_tip=4, frictional_support=5),
+        force=dict(narrow_support=5, tip_on_face=15, frictional_tip=11, frictional_support=20),
+        traj=dict(motion_in_fluid=(7, 7)),
+    )
     settings_schema = {
         "n_elements": Integer(16, "free edges along the finger (capped where spacing <= thickness)", ge=2, le=2000),
         "dt": Quantity(2e-3, "time step", units.TIME, gt=0),
@@ -271,7 +264,7 @@ class MujocoRod(_Mujoco):
         "unshipped": dict(quick=True),
     }
     models_out_of_plane_gravity = True
-    models_point_loads = True  # xfrc_applied shared linearly by the two vertices around the load
+    # point loads: xfrc_applied shared linearly by the two vertices around the load
     out_of_plane = ("gravity has a y component: the 3-D rod may leave the x–z plane; the actuator couple, "
                     "drag and added mass act in the x–z plane only")
 
@@ -516,17 +509,14 @@ class MujocoChain(_Mujoco):
         "propped_friction": [dict(settings={"n_links": 10}, force=0.03, scenario=knife(duration=1.0))],
         "unshipped": dict(quick=True),
     }
-    models_out_of_plane_gravity = False
-    models_point_loads = True  # mj_applyFT at the force's point on its link, every step
+    # point loads: mj_applyFT at the force's point on its link, every step
     why_not = {"models_out_of_plane_gravity": "the chain's hinges turn about y only"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.1},
-        "hydrostatics": {"tip_angle_error_pct": 0.5},
-        "motion_in_fluid": {"traj_rms_error_pct": 0.5, "traj_max_dev_deg": 0.5},
-        "narrow_support": {"tip_angle_error_pct": 5, "contact_force_error_pct": 3},
-        "tip_on_face": {"tip_angle_error_pct": 2, "contact_force_error_pct": 3},
-    }
+    validation_claims = claims(
+        tip=dict(free_bending=0.1, hydrostatics=0.5, narrow_support=5, tip_on_face=2),
+        force=dict(narrow_support=3, tip_on_face=3),
+        traj=dict(motion_in_fluid=(0.5, 0.5)),
+    )
     friction_caveat = (
         "with the pyramidal cone MuJoCo's soft friction slides at well below mu N (friction_slide: |T/N| = 0.178 "
         "for mu 0.3) and a held grasp creeps to the frictionless state (grasp_cube_friction: +55 % at 1 s, +86 % "

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation
+from trhbench.backends.base import Backend, Observation, RodEngine, claims
 from trhbench.backends.contract_cases import knife
 from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.backends.kernels import compiled
@@ -213,25 +213,19 @@ class ChainKinematics:
         return end.cumsum() - 0.5 * end
 
 
-class PybulletChain(Backend):
+class PybulletChain(RodEngine):
     """Rigid capsule links with revolute spring joints under torque control (SoMo-style)."""
 
     requires = ("pybullet",)
-    quasi_static, models_out_of_plane_gravity = False, False
-    models_drag = models_added_mass = models_buoyancy = True
-    models_obstacles = models_friction = reports_contact_force = True
-    models_contact_thickness = True  # the link capsules take finger.collision_radius
-    models_point_loads = True  # J^T F in the implicit step's joint load, every step
+    # the link capsules take finger.collision_radius; a point load is J^T F in the implicit step's joint load
     why_not = {"models_out_of_plane_gravity": "the chain is planar (x–z): it would need out-of-plane joints"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
     # free_bending on n = 100 (p90 0.041 %: 20 cases had put it at 0.016 %, and seed 2 read 0.023 %)
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.05},
-        "hydrostatics": {"tip_angle_error_pct": 0.1},
-        "motion_in_fluid": {"traj_rms_error_pct": 1, "traj_max_dev_deg": 1},
-        "narrow_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 3},
-        "tip_on_face": {"tip_angle_error_pct": 0.2, "contact_force_error_pct": 0.2},
-    }
+    validation_claims = claims(
+        tip=dict(free_bending=0.05, hydrostatics=0.1, narrow_support=3, tip_on_face=0.2),
+        force=dict(narrow_support=3, tip_on_face=0.2),
+        traj=dict(motion_in_fluid=(1, 1)),
+    )
     validation_unsupported = {
         "frictional_tip": "the chain holds a frictional contact early, with a fraction of mu N: force p90 38 % on seed 1 (issue 29; friction_caveat)",
         "frictional_support": "the chain holds a frictional edge early: force p90 20 % on seed 1 (issue 29; friction_caveat)",

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation
+from trhbench.backends.base import Backend, Observation, RodEngine, claims
 from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
@@ -46,26 +46,20 @@ def _section(finger):
     return b * h, h * b**3 / 12, b * h**3 / 12, torsion
 
 
-class PyElasticaRod(Backend):
+class PyElasticaRod(RodEngine):
     """Cosserat rod in PyElastica: box section, clamp, tip couple, penalty box contact, fluid loads."""
 
     requires = ("elastica",)
-    quasi_static = False
-    models_drag = models_added_mass = models_buoyancy = models_out_of_plane_gravity = True
-    models_obstacles = models_friction = reports_contact_force = True
-    models_contact_thickness = True  # the contact capsule takes finger.collision_radius
-    models_point_loads = True  # [[loads]] shared linearly by the two nodes around the load's arclength
+    models_out_of_plane_gravity = True
+    # the contact capsule takes finger.collision_radius; [[loads]] are shared linearly by the two nodes
+    # around the load's arclength
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.05},
-        "hydrostatics": {"tip_angle_error_pct": 0.1},
-        "motion_in_fluid": {"traj_rms_error_pct": 0.5, "traj_max_dev_deg": 0.5},
-        "narrow_support": {"tip_angle_error_pct": 2, "contact_force_error_pct": 2},
-        "tip_on_face": {"tip_angle_error_pct": 0.5, "contact_force_error_pct": 1},
-        # with the anchored friction law (issue 29; the tanh law crept: force p90 53 % and 29 %)
-        "frictional_tip": {"tip_angle_error_pct": 0.25, "contact_force_error_pct": 1},
-        "frictional_support": {"tip_angle_error_pct": 3, "contact_force_error_pct": 9},
-    }
+    # with the anchored friction law (issue 29; the tanh law crept: force p90 53 % and 29 %)
+    validation_claims = claims(
+        tip=dict(free_bending=0.05, hydrostatics=0.1, narrow_support=2, tip_on_face=0.5, frictional_tip=0.25, frictional_support=3),
+        force=dict(narrow_support=2, tip_on_face=1, frictional_tip=1, frictional_support=9),
+        traj=dict(motion_in_fluid=(0.5, 0.5)),
+    )
     settings_schema = {
         "n_elements": Integer(20, "rod elements (the first one half behind the clamp)", ge=4, le=2000),
         "dt": Quantity(None, "time step of PositionVerlet; default cfl times the explicit limit", units.TIME, gt=0),

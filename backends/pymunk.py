@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation
+from trhbench.backends.base import Backend, Observation, RodEngine, claims
 from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
@@ -376,27 +376,19 @@ def _pgs(w, v0, target, mu, sweeps: int = 40):
     return np.array(lam)
 
 
-class PymunkChain(Backend):
+class PymunkChain(RodEngine):
     """Planar rigid-link chain in pymunk: rotary springs EI/l, capsule links, box obstacles."""
 
     requires = ("pymunk",)
-    quasi_static, models_out_of_plane_gravity = False, False
-    models_drag = models_added_mass = models_buoyancy = True
-    models_obstacles = models_friction = reports_contact_force = True
-    models_contact_thickness = True  # the link segments take finger.collision_radius
-    models_point_loads = True  # apply_force_at_world_point on the force's link, every step
+    # the link segments take finger.collision_radius; a point load is apply_force_at_world_point on its link
     why_not = {"models_out_of_plane_gravity": "pymunk is 2-D: gravity along y would bend the finger out of the x–z plane"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
     # free_bending on n = 100 (p90 0.041 %: 20 cases had put it at 0.016 %, and seed 2 read 0.023 %)
-    validation_claims = {
-        "free_bending": {"tip_angle_error_pct": 0.05},
-        "hydrostatics": {"tip_angle_error_pct": 0.1},
-        "motion_in_fluid": {"traj_rms_error_pct": 1, "traj_max_dev_deg": 5},
-        "narrow_support": {"tip_angle_error_pct": 0.2, "contact_force_error_pct": 0.5},
-        "frictional_support": {"tip_angle_error_pct": 0.5, "contact_force_error_pct": 2},
-        "tip_on_face": {"tip_angle_error_pct": 0.1, "contact_force_error_pct": 0.2},
-        "frictional_tip": {"tip_angle_error_pct": 1, "contact_force_error_pct": 5},
-    }
+    validation_claims = claims(
+        tip=dict(free_bending=0.05, hydrostatics=0.1, narrow_support=0.2, frictional_support=0.5, tip_on_face=0.1, frictional_tip=1),
+        force=dict(narrow_support=0.5, frictional_support=2, tip_on_face=0.2, frictional_tip=5),
+        traj=dict(motion_in_fluid=(1, 5)),
+    )
     settings_schema = {
         "n_links": Integer(20, "joints (= moving links) along the finger", ge=2, le=2000),
         "dt": Quantity(2e-3, "time step", units.TIME, gt=0),
