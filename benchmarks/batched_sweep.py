@@ -26,16 +26,11 @@ from trhbench import spec
 from trhbench.metrics.registry import METRICS, TIMING
 from trhbench.run.execution import execute
 from trhbench.run.runner import Case, reference_for, run_case
+from trhbench.testing.scenarios import moment, toml_text
 
 MEASURED = {m.name for m in METRICS.values() if m.kind == TIMING} - {"steps", "sim_time_s"}
-CONSTANT_MOMENT = """id = "constant_moment_air-v1"
-[actuator]
-model = "constant_moment"
-moment = "4 mN*m"
-[simulation]
-duration = "0.5 s"
-output_interval = "5 ms"
-"""
+CONSTANT_MOMENT = toml_text("constant_moment_air-v1", actuator=moment("4 mN*m"),
+                            simulation={"duration": "0.5 s", "output_interval": "5 ms"})
 
 
 def without_timings(record: dict) -> dict:

@@ -19,19 +19,15 @@ from pathlib import Path
 
 from trhbench import spec
 from trhbench.studies.convergence import Block, Table, main, variant
+from trhbench.testing.scenarios import NO_GRAVITY, moment, toml_text
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "calculix.md"
-ARC = """id = "arc_nu{tag}-v1"
-[finger]
-poisson_ratio = {nu}
-[actuator]
-model = "constant_moment"
-moment = "30 mN*m"
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "1 s"
-"""
+
+
+def arc(nu: float) -> str:
+    """TOML text: 30 mN*m at t = 0, gravity off, on a finger of Poisson ratio nu."""
+    return toml_text(f"arc_nu{round(100 * nu)}-v1", finger={"poisson_ratio": nu}, actuator=moment("30 mN*m"),
+                     environment=NO_GRAVITY, simulation={"duration": "1 s"})
 
 
 def mesh(nx, ny, nz, element="C3D8I", **more) -> dict:
@@ -91,7 +87,7 @@ def chambered(ctx) -> str:
 
 
 PARTS = [
-    Table("arc", ("calculix",), (ARC.format(nu=0.0, tag=0), ARC.format(nu=0.45, tag=45)), COLUMNS,
+    Table("arc", ("calculix",), (arc(0.0), arc(0.45)), COLUMNS,
           MESHES + [{**m, "material": "neo_hooke"} for m in MESHES[1:3]]),
     Table("fold", ("calculix",), ("fold_inflation",), COLUMNS, MESHES),
     Table("grasp", ("calculix",), (grasp("rounded", 0.45), grasp("rounded", 0.0), grasp("square", 0.45),

@@ -23,17 +23,10 @@ from trhbench import spec
 from trhbench.run import runner
 from trhbench.run.execution import execute
 from trhbench.run.runner import Case, Live
+from trhbench.testing.scenarios import NO_GRAVITY, moment, toml_text
 
-TINY = """id = "tiny-v1"
-[actuator]
-model = "constant_moment"
-moment = "5 mN*m"
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "0.1 s"
-output_interval = "0.1 s"
-"""
+TINY = toml_text("tiny-v1", actuator=moment("5 mN*m"), environment=NO_GRAVITY,
+                 simulation={"duration": "0.1 s", "output_interval": "0.1 s"})
 LONG = """id = "long-v1"
 [actuator]
 pressure = {{ times = [0.0, {ramp}], values = ["0 kPa", "50 kPa"] }}

@@ -20,31 +20,21 @@ import numpy as np  # noqa: E402
 
 from trhbench.metrics import circle_fit  # noqa: E402
 from trhbench.studies.convergence import Bare, Column, Plot, Table, main  # noqa: E402
+from trhbench.testing.scenarios import NO_GRAVITY, moment, ramp, toml_text  # noqa: E402
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "backends" / "pybullet.md"
 SHIPPED = ("fold_inflation", "grasp_cube", "underwater_drag")
-SAG = """id = "gravity_sag-v1"
-[actuator]
-model = "constant_moment"
-moment = "0 mN*m"
-[simulation]
-duration = "1.0 s"
-output_interval = "10 ms"
-"""
-ARC = """id = "fem_arc_nu{tag}-v1"
-[finger]
-damping_ratio = 1.0
-poisson_ratio = {nu}
-[actuator]
-model = "constant_moment"
-moment = {{ times = [0.0, 0.2, 0.6], values = ["0 mN*m", "17 mN*m", "17 mN*m"] }}
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "0.6 s"
-output_interval = "50 ms"
-"""
-ARC_45 = ARC.format(nu=0.45, tag=45)
+SAG = toml_text("gravity_sag-v1", actuator=moment("0 mN*m"), simulation={"duration": "1.0 s", "output_interval": "10 ms"})
+
+
+def arc(nu: float) -> str:
+    """TOML text: 17 mN*m ramped on over 0.2 s, gravity off, on a finger of Poisson ratio nu."""
+    return toml_text(f"fem_arc_nu{round(100 * nu)}-v1", finger={"damping_ratio": 1.0, "poisson_ratio": nu},
+                     actuator=ramp("17 mN*m", 0.2, 0.6), environment=NO_GRAVITY,
+                     simulation={"duration": "0.6 s", "output_interval": "50 ms"})
+
+
+ARC_45 = arc(0.45)
 
 
 def mesh(nx, ny, nz, **more) -> dict:
@@ -80,7 +70,7 @@ PARTS = [
     Table("fem-arc", ("pybullet_fem",), (ARC_45,), (*FEM[:3], ARC_RESIDUAL, STRETCH, *FEM[3:]),
           [{**m, "cfl": 0.5} for m in MESHES] + [mesh(10, 1, 1, cfl=c) for c in (0.25, 1.0)], order="elements_length",
           along=REFINED),
-    Table("fem-arc-nu", ("pybullet_fem",), tuple(ARC.format(nu=nu, tag=round(100 * nu)) for nu in (0.3, 0.2)),
+    Table("fem-arc-nu", ("pybullet_fem",), tuple(arc(nu) for nu in (0.3, 0.2)),
           ("scenario", *FEM[:3], ARC_RESIDUAL, STRETCH), [mesh(10, 1, 1)]),
     Table("fem-shipped", ("pybullet_fem",), SHIPPED[:2], ("scenario", *FEM[:2], "order:tip_angle_error_pct", *FEM[2:]),
           [mesh(5, 1, 1), mesh(10, 1, 1), mesh(20, 1, 2), mesh(30, 2, 3)], order="elements_length", along=REFINED),

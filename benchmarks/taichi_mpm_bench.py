@@ -14,41 +14,29 @@ import math
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 from trhbench import spec
 from trhbench.studies.convergence import Block, Table, main
+from trhbench.testing.scenarios import NO_GRAVITY, from_toml, ramp, toml_text
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "backends" / "taichi_mpm.md"
-ARC_SPEC = """
-id = "arc_bench-v1"
-[finger]
-damping_ratio = 0.5
-[actuator]
-model = "constant_moment"
-moment = {{ times = [0.0, 0.1, 1.0], values = ["0 N*m", "{m} N*m", "{m} N*m"] }}
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "0.5 s"
-output_interval = "0.01 s"
-"""
-GRAVITY_SPEC = """
-id = "gravity_bench_{tag}-v1"
-[finger]
-youngs_modulus = {E}
-damping_ratio = 0.5
-[actuator]
-model = "constant_moment"
-moment = {{ times = [0.0, 0.2, 10.0], values = ["0 N*m", "{m} N*m", "{m} N*m"] }}
-[environment]
-gravity = [0, 0, {g}]
-[simulation]
-duration = "0.8 s"
-output_interval = "0.1 s"
-"""
+
+
+def arc_text(m: float) -> str:
+    """TOML text: m [N*m] ramped on over 0.1 s, gravity off, at damping ratio 0.5."""
+    return toml_text("arc_bench-v1", finger={"damping_ratio": 0.5}, actuator=ramp(f"{m} N*m", 0.1, 1.0),
+                     environment=NO_GRAVITY, simulation={"duration": "0.5 s", "output_interval": "0.01 s"})
+
+
+def gravity_text(m: float, E: float, g: float, tag: str) -> str:
+    """TOML text: m [N*m] ramped on over 0.2 s against gravity g [m/s^2] along z, on a finger of modulus E [Pa]."""
+    return toml_text(f"gravity_bench_{tag}-v1", finger={"youngs_modulus": E, "damping_ratio": 0.5},
+                     actuator=ramp(f"{m} N*m", 0.2, 10.0), environment={"gravity": [0, 0, g]},
+                     simulation={"duration": "0.8 s", "output_interval": "0.1 s"})
+
+
 GRAVITY_CASES = {  # tag: (Young's modulus [Pa], gravity z [m/s^2], moment / (EI / L))
     "heavy_sag": (0.85e6, -9.81, 0.0),  # qL^3/EI = 4.4
     "sag": (3e6, -9.81, 0.0),  # qL^3/EI = 1.25
@@ -69,14 +57,14 @@ ACCURACY = ("settings", "particles", "steps", "tip_angle_deg", "tip_angle_ref_de
             "contact_force_n", "contact_force_ref_n", "contact_force_error_pct", "wall_s")
 
 
-def scaled(template: str, moment_per_ei_l: float, **fields) -> str:
-    """A scenario text whose moment is moment_per_ei_l x EI / L of its finger [N*m]."""
-    probe = spec.from_dict(tomllib.loads(template.format(m=0.0, **fields)))
-    return template.format(m=moment_per_ei_l * probe.finger.bending_stiffness / probe.finger.length, **fields)
+def scaled(text, moment_per_ei_l: float, **fields) -> str:
+    """The scenario text(m, **fields) whose moment m is moment_per_ei_l x EI / L of its finger [N*m]."""
+    probe = from_toml(text(0.0, **fields))
+    return text(moment_per_ei_l * probe.finger.bending_stiffness / probe.finger.length, **fields)
 
 
-ARC = scaled(ARC_SPEC, math.pi / 2)
-GRAVITY = {tag: scaled(GRAVITY_SPEC, m, E=E, g=g, tag=tag) for tag, (E, g, m) in GRAVITY_CASES.items()}
+ARC = scaled(arc_text, math.pi / 2)
+GRAVITY = {tag: scaled(gravity_text, m, E=E, g=g, tag=tag) for tag, (E, g, m) in GRAVITY_CASES.items()}
 
 
 def mpm99_step(n_particles: int):
