@@ -17,7 +17,8 @@ from trhbench.backends.base import Unsupported  # noqa: E402
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import Session, simulate
 from trhbench.spec import output_times  # noqa: E402
-from trhbench.testing.scenarios import ramped_arc  # noqa: E402
+from trhbench.testing.contract import unshipped  # noqa: E402
+from trhbench.testing.scenarios import NO_GRAVITY, from_toml, moment, ramped_arc, toml_text  # noqa: E402
 
 NAME = "exudyn_beam"
 
@@ -87,66 +88,32 @@ def test_large_sag_in_air_matches_the_elastica():
     assert obs.tip_angle_rad == pytest.approx(ref.tip_angle, rel=1e-3)
 
 
-WATER = """
-id = "water-v1"
-[actuator]
-model = "constant_moment"
-moment = {{ times = [0.0, 0.05], values = ["0 mN*m", "20 mN*m"] }}
-[environment]
-gravity = [0, 0, 0]
-medium = "fresh_water"
-{extra}
-[simulation]
-duration = "0.1 s"
-output_interval = "10 ms"
-"""
+def water(**fluid):
+    """A 20 mN*m moment ramped on over 50 ms in fresh water, gravity off; `fluid` overrides [environment]."""
+    env = {**NO_GRAVITY, "medium": "fresh_water", **fluid}
+    return from_toml(toml_text("water-v1", actuator=moment(["0 mN*m", "20 mN*m"], (0.0, 0.05)), environment=env,
+                               simulation={"duration": "0.1 s", "output_interval": "10 ms"}))
 
 
-def early_tip_angle(extra: str) -> float:
-    _, obs = run(scenario(WATER.format(extra=extra)), n_elements=8, dt=1e-3)
+def early_tip_angle(**fluid) -> float:
+    _, obs = run(water(**fluid), n_elements=8, dt=1e-3)
     return obs.tip_angle_rad
 
 
 def test_drag_and_added_mass_slow_the_motion_in_water():
-    free = early_tip_angle("drag_coefficient = 0\nadded_mass_coefficient = 0")
-    with_drag = early_tip_angle("added_mass_coefficient = 0")
-    with_added_mass = early_tip_angle("drag_coefficient = 0")
-    both = early_tip_angle("")
+    free = early_tip_angle(drag_coefficient=0, added_mass_coefficient=0)
+    with_drag = early_tip_angle(added_mass_coefficient=0)
+    with_added_mass = early_tip_angle(drag_coefficient=0)
+    both = early_tip_angle()
     assert with_drag < free * 0.98
     assert with_added_mass < free * 0.9
     assert both < min(with_drag, with_added_mass)
 
 
 def test_water_notes_name_every_fluid_load():
-    trace, _ = run(scenario(WATER.format(extra="")), n_elements=4, dt=2e-3)
+    trace, _ = run(water(), n_elements=4, dt=2e-3)
     notes = " ".join(trace.notes)
     assert "drag" in notes and "added mass" in notes
-
-
-ODD = """
-id = "odd-v1"
-[finger]
-length = "80 mm"
-thickness = "4 mm"
-[actuator]
-model = "extensor"
-pressure = { times = [0.0, 0.1, 0.2], values = ["0 kPa", "2 kPa", "2 kPa"] }
-[environment]
-medium = "custom"
-fluid_density = "1100 kg/m^3"
-fluid_viscosity = "0.002 Pa*s"
-gravity = ["2 m/s^2", "0 m/s^2", "-9 m/s^2"]
-[[obstacles]]
-size = ["30 mm", "40 mm", "20 mm"]
-position = ["40 mm", "0 mm", "40 mm"]
-friction = 0.4
-[[obstacles]]
-size = ["30 mm", "40 mm", "20 mm"]
-position = ["40 mm", "100 mm", "-40 mm"]
-[simulation]
-duration = "0.2 s"
-output_interval = "20 ms"
-"""
 
 
 def test_unsupported_physics_is_reported():
@@ -154,7 +121,7 @@ def test_unsupported_physics_is_reported():
     with pytest.raises(Unsupported):
         run(scenario(sideways))
     with pytest.raises(Unsupported):
-        run(scenario(ODD), solver="static")  # a box with friction 0.4: statics has no Coulomb friction
+        run(unshipped(), solver="static")  # a box with friction 0.5: statics has no Coulomb friction
 
 
 @pytest.mark.parametrize("settings", [{"contact_stiffness": 1.0},  # far too soft for the load

@@ -2,7 +2,6 @@
 drop, the first mode's damping ratio and the buoyancy's sag reduction. The arc, the propped
 cantilever and an unshipped spec are in test_physics_contract.py."""
 import math
-import tomllib
 
 import numpy as np
 import pytest
@@ -10,14 +9,10 @@ import pytest
 pytest.importorskip("mujoco")
 
 from trhbench import physics
-from trhbench import spec
 from trhbench.reference import model  # noqa: E402
 from trhbench.run.simulate import simulate  # noqa: E402
-from trhbench.testing.scenarios import from_toml, gravity_sag, ring_down  # noqa: E402
-
-
-def scenario(body: str):
-    return spec.from_dict(tomllib.loads('id = "t-v1"\n' + body))
+from trhbench.testing.scenarios import (  # noqa: E402
+    NO_GRAVITY, box, from_toml, gravity_sag, moment, ramp, ring_down, toml_text)
 
 
 def run(name: str, sc, settings=None):
@@ -26,19 +21,11 @@ def run(name: str, sc, settings=None):
     return trace.final, np.array([f["z_m"][-1] for f in trace.frames[1:]])
 
 
-ARC = """
-[actuator]
-model = "constant_moment"
-moment = "20 mN*m"
-[environment]
-gravity = [0, 0, 0]
-[simulation]
-duration = "2 s"
-"""
+ARC = toml_text("t-v1", actuator=moment("20 mN*m"), environment=NO_GRAVITY, simulation={"duration": "2 s"})
 
 
 def test_rod_tip_angle_converges_under_refinement():
-    sc = scenario(ARC)
+    sc = from_toml(ARC)
     theta = model.uniform_moment_tip_angle(sc, 2.0)
     errors = [abs(run("mujoco_rod", sc, {"n_elements": n, "dt": 4e-3})[0]["tip_angle_rad"] - theta)
               for n in (4, 8)]
@@ -114,23 +101,9 @@ def test_chain_water_loads_of_a_straight_chain_spinning_about_its_first_joint():
         assert b.data.xfrc_applied[:, 0].sum() == pytest.approx(m_a * w**2 * u**2 / 2, rel=1e-12)
 
 
-KNIFE = """
-[finger]
-length = "80 mm"
-thickness = "5 mm"
-damping_ratio = 1.0
-[actuator]
-model = "constant_moment"
-moment = { times = [0.0, 0.1, 1.0], values = ["0 N*m", "0.5 mN*m", "0.5 mN*m"] }
-[environment]
-gravity = [0, 0, 0]
-[[obstacles]]
-size = ["2 mm", "40 mm", "10 mm"]
-position = ["72.5 mm", "0 mm", "-7.501 mm"]
-friction = 0.3
-[simulation]
-duration = "1 s"
-"""
+KNIFE = toml_text("t-v1", finger={"length": "80 mm", "thickness": "5 mm", "damping_ratio": 1.0},
+                  actuator=ramp("0.5 mN*m", 0.1, 1.0), environment=NO_GRAVITY, simulation={"duration": "1 s"},
+                  obstacles=[box((2, 40, 10), (72.5, 0, -7.501), friction=0.3)])
 
 
 def test_rod_frictional_contact_slides_at_mu_then_holds_steady():
@@ -139,7 +112,7 @@ def test_rod_frictional_contact_slides_at_mu_then_holds_steady():
     pyramidal cone the flex's edge twist chattered at period 2 steps, +29 % / -32 %)."""
     from trhbench.run.simulate import Session
 
-    with Session(scenario(KNIFE), "mujoco_rod", {"n_elements": 8}) as run:
+    with Session(from_toml(KNIFE), "mujoco_rod", {"n_elements": 8}) as run:
         b = run.backend
         run.step_to(0.08)
         fx, _, fz = b.contact_force()

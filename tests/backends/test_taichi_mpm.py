@@ -26,6 +26,7 @@ from trhbench import physics, spec  # noqa: E402
 from trhbench.backends.base import Unsupported  # noqa: E402
 from trhbench.run.simulate import Session
 from trhbench.spec import output_times  # noqa: E402
+from trhbench.testing.scenarios import box, from_toml, moment, toml_text  # noqa: E402
 
 FINGER = """
 [finger]
@@ -58,19 +59,9 @@ def test_table_carries_the_weight():
     """Gravity on, a frictional table under the whole finger: the table carries the weight, less at most
     the part the clamp's held nodes reach (nodes to x = dx / 2, B-spline support 1.5 dx: the particles
     at x < 2 dx, 2 dx / L = 6.7 %); every step is counted and the particle count reported."""
-    body = """
-[actuator]
-model = "constant_moment"
-moment = "0 N*m"
-[[obstacles]]
-size = ["100 mm", "40 mm", "10 mm"]
-position = ["50 mm", "0 mm", "-8 mm"]
-friction = 0.5
-[simulation]
-duration = "0.08 s"
-output_interval = "0.02 s"
-"""
-    sc = _scenario(body, length=0.06, thickness=0.006)
+    sc = from_toml(toml_text("t-v1", finger={"length": 0.06, "thickness": 0.006, "damping_ratio": 0.5},
+                             actuator=moment("0 N*m"), simulation={"duration": "0.08 s", "output_interval": "0.02 s"},
+                             obstacles=[box((100, 40, 10), (50, 0, -8), friction=0.5)]))
     with Session(sc, "taichi_mpm", {"cells_per_thickness": 3}) as run:
         for t in output_times(sc):
             force = run.step_to(t)["contact_force_n"]

@@ -53,6 +53,12 @@ position = ["50 mm", "80 mm", "-20 mm"]
 """
 
 
+def unshipped(duration: str = "0.1 s", interval: str = "0.05 s") -> spec.Scenario:
+    """A finger and medium no shipped scenario has: an 80 mm extensor in a dense, viscous fluid, gravity
+    off the axes, a frictional box in front of it and one beside it."""
+    return make(UNSHIPPED, duration=duration, interval=interval)
+
+
 def check_backend(cls, name: str | None = None) -> list[str]:
     """Run every case of every check that backend class `cls` claims in `cls.contract`.
 
@@ -284,7 +290,7 @@ def check_propped_friction(cls, case: dict, name: str) -> None:
 
 def check_unshipped(cls, case: dict, name: str) -> None:
     """(c): an unshipped spec gives finite output of the declared fields, or a refusal with its reason."""
-    sc = make(UNSHIPPED, duration="0.1 s", interval="0.05 s")
+    sc = unshipped()
     if "unsupported" in case:
         return _refused(cls, case, sc, name)
     trace = _run(cls, case, sc, name)
