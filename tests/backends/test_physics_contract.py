@@ -19,17 +19,19 @@ def _class(name: str):
         return None
 
 
-def cases(check: str):
-    """pytest params (backend, case) for one check, skipping backends that are not installed."""
+def cases():
+    """pytest params (check, backend, case) for every check of the contract (contract.CHECKS: the arc under
+    a uniform moment, the propped cantilever's reaction, on a frictional knife edge, an unshipped spec),
+    skipping backends that are not installed."""
     out = []
     for name in registry.BACKENDS:
         cls = _class(name)
-        for i, case in enumerate(contract.cases(cls, check) if cls else []):
+        for check, i, case in contract.each_case(cls) if cls else []:
             lacking = registry.missing(name)
             marks = [pytest.mark.skip(reason=f"not installed: {', '.join(lacking)}")] if lacking else []
             if "xfail" in case:
                 marks.append(pytest.mark.xfail(strict=True, reason=case["xfail"]))
-            out.append(pytest.param(name, case, id=f"{name}-{i}", marks=marks))
+            out.append(pytest.param(check, name, case, id=f"{check}-{name}-{i}", marks=marks))
     return out
 
 
@@ -39,21 +41,6 @@ def test_every_backend_has_an_entry():
         assert not problems, f"{name}: " + "; ".join(problems)
 
 
-@pytest.mark.parametrize("name, case", cases("arc"))
-def test_uniform_moment_gives_the_circular_arc(name, case):
-    contract.check_case(registry.load_class(name), "arc", case, name)
-
-
-@pytest.mark.parametrize("name, case", cases("propped"))
-def test_propped_cantilever_reaction(name, case):
-    contract.check_case(registry.load_class(name), "propped", case, name)
-
-
-@pytest.mark.parametrize("name, case", cases("propped_friction"))
-def test_propped_reaction_on_a_frictional_knife_edge(name, case):
-    contract.check_case(registry.load_class(name), "propped_friction", case, name)
-
-
-@pytest.mark.parametrize("name, case", cases("unshipped"))
-def test_unshipped_spec_gives_finite_output(name, case):
-    contract.check_case(registry.load_class(name), "unshipped", case, name)
+@pytest.mark.parametrize("check, name, case", cases())
+def test_backend_meets_its_contract_case(check, name, case):
+    contract.check_case(registry.load_class(name), check, case, name)

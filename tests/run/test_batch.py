@@ -60,13 +60,18 @@ def test_batched_and_unbatched_records_agree(short):
     assert all(r["metrics"]["wall_s"] > 0 and r["metrics"]["setup_s"] >= 0 for r in batched)  # timed per case
 
 
-def test_a_crash_inside_a_batch_is_its_own_row_and_the_rest_run(tmp_path):
+def faulty_sweep(tmp_path, n: str, faults: str, batch: int, timeout: int) -> list[dict]:
+    """The records of `bench sweep` over the faulty backend's grid n x fault, in batches of `batch`."""
     scen = tmp_path / "short.toml"
     scen.write_text(SHORT)
-    proc = bench("sweep", "--scenario", str(scen), "--grid", "faulty.n=1,2,3", "--grid", "faulty.fault=none,crash,raise",
-                 "--batch", "9", "--workers", "1", "--timeout", "20", "--out", str(tmp_path / "run"))
+    proc = bench("sweep", "--scenario", str(scen), "--grid", f"faulty.n={n}", "--grid", f"faulty.fault={faults}",
+                 "--batch", str(batch), "--workers", "1", "--timeout", str(timeout), "--out", str(tmp_path / "run"))
     assert proc.returncode == 0, proc.stderr[-2000:]
-    records = json.loads((tmp_path / "run" / "results.json").read_text())["records"]
+    return json.loads((tmp_path / "run" / "results.json").read_text())["records"]
+
+
+def test_a_crash_inside_a_batch_is_its_own_row_and_the_rest_run(tmp_path):
+    records = faulty_sweep(tmp_path, "1,2,3", "none,crash,raise", batch=9, timeout=20)
     got = [(r["settings"]["n"], r["settings"]["fault"], r["status"]) for r in records]
     assert got == [(n, fault, status) for n in (1, 2, 3)
                    for fault, status in (("none", "ok"), ("crash", "failed"), ("raise", "failed"))]
@@ -75,12 +80,7 @@ def test_a_crash_inside_a_batch_is_its_own_row_and_the_rest_run(tmp_path):
 
 
 def test_a_hang_inside_a_batch_times_out_alone_and_the_rest_run(tmp_path):
-    scen = tmp_path / "short.toml"
-    scen.write_text(SHORT)
-    proc = bench("sweep", "--scenario", str(scen), "--grid", "faulty.n=1,2", "--grid", "faulty.fault=none,hang",
-                 "--batch", "4", "--workers", "1", "--timeout", "3", "--out", str(tmp_path / "run"))
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    records = json.loads((tmp_path / "run" / "results.json").read_text())["records"]
+    records = faulty_sweep(tmp_path, "1,2", "none,hang", batch=4, timeout=3)
     got = [(r["settings"]["fault"], r["status"]) for r in records]
     assert got == [("none", "ok"), ("hang", "timeout"), ("none", "ok"), ("hang", "timeout")]
     assert all("3 s case timeout" in r["message"] for r in records if r["status"] == "timeout")
