@@ -6,7 +6,7 @@ One definition of each, so that engines differ only in how they integrate the sa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -85,7 +85,7 @@ def has_out_of_plane_gravity(scenario: Scenario) -> bool:
 @dataclass(frozen=True)
 class Box:
     """An obstacle's section in the x–z plane: centre (x, z), half sizes (hx, hz) [m], friction [-],
-    and its index in `scenario.obstacles`."""
+    and its index in `scenario.obstacles`; x_lo, x_hi, z_lo, z_hi are its bounds [m]."""
 
     index: int
     x: float
@@ -93,22 +93,15 @@ class Box:
     hx: float
     hz: float
     friction: float
+    x_lo: float = field(init=False, repr=False, compare=False)
+    x_hi: float = field(init=False, repr=False, compare=False)
+    z_lo: float = field(init=False, repr=False, compare=False)
+    z_hi: float = field(init=False, repr=False, compare=False)
 
-    @property
-    def x_lo(self) -> float:
-        return self.x - self.hx
-
-    @property
-    def x_hi(self) -> float:
-        return self.x + self.hx
-
-    @property
-    def z_lo(self) -> float:
-        return self.z - self.hz
-
-    @property
-    def z_hi(self) -> float:
-        return self.z + self.hz
+    def __post_init__(self):
+        bounds = {"x_lo": self.x - self.hx, "x_hi": self.x + self.hx, "z_lo": self.z - self.hz, "z_hi": self.z + self.hz}
+        for name, value in bounds.items():  # frozen: set once, here
+            object.__setattr__(self, name, value)
 
     def corners(self) -> list[tuple[float, float]]:
         """(x, z) corners [m], counter-clockwise from (x_lo, z_lo)."""

@@ -108,8 +108,19 @@ def _plain(info: dict) -> dict:
     return out
 
 
+def _stored(key: str, doc: str) -> property:
+    """A read-only property: the reference dict's value at `key` (None where it has none)."""
+    return property(lambda self: self.data.get(key), doc=doc)
+
+
 class Reference:
     """Read access to a computed reference dict (as stored in results.json)."""
+
+    tip_angle_deg = _stored("tip_angle_deg", "Final tip angle of the static reference [deg].")
+    contact_force_n = _stored("contact_force_n", "Final net contact force of the static reference [N].")
+    contact_normal_force_n = _stored("contact_normal_force_n", "Final net contact force along the contact normal [N].")
+    contact_tangential_force_n = _stored("contact_tangential_force_n",
+                                         "Final net contact force along the contact tangent (n_z, 0, -n_x) [N].")
 
     def __init__(self, data: dict | None):
         self.data = data or {"problem": "no reference computed"}
@@ -119,30 +130,10 @@ class Reference:
         self._dyn = None if self.dynamic_problem else dyn
 
     @property
-    def tip_angle_deg(self) -> float | None:
-        """Final tip angle of the static reference [deg]."""
-        return self.data.get("tip_angle_deg")
-
-    @property
-    def contact_force_n(self) -> float | None:
-        """Final net contact force of the static reference [N]."""
-        return self.data.get("contact_force_n")
-
-    @property
     def contact_normal(self) -> np.ndarray | None:
         """Unit contact normal into the obstacles, world (x, y, z) (force-weighted mean; `components`)."""
         n = self.data.get("contact_normal")
         return None if n is None else np.asarray(n, float)
-
-    @property
-    def contact_normal_force_n(self) -> float | None:
-        """Final net contact force along the contact normal [N]."""
-        return self.data.get("contact_normal_force_n")
-
-    @property
-    def contact_tangential_force_n(self) -> float | None:
-        """Final net contact force along the contact tangent (n_z, 0, -n_x) [N]."""
-        return self.data.get("contact_tangential_force_n")
 
     @property
     def shape(self) -> dict | None:
