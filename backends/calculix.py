@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trhbench.backends.base import Backend, Observation
+from trhbench.backends.base import Backend, Observation, Unsupported
 from trhbench.backends.contract_cases import knife
 from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.interop import abaqus, ccx
@@ -31,6 +31,7 @@ class CalculixSolid(Backend):
     quasi_static, models_drag, models_added_mass = True, False, False  # static steps: no inertia
     models_buoyancy = models_obstacles = models_friction = models_out_of_plane_gravity = True
     models_square_tip = True  # finger.tip: the solid's own end face, or a rigid half-cylinder cap
+    models_point_loads = True  # dead [[loads]] as *CLOAD on the cross-sections around the arclength; followers refused
     why_not = {"models_contact_thickness": "the solid's own surface is its contact surface"}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 20 s a case at the defaults)
     reports_contact_force = True
@@ -82,6 +83,9 @@ class CalculixSolid(Backend):
         if self.missing():
             raise RuntimeError("CalculiX is not installed: " + "; ".join(self.missing()))
         s, f = self.settings, self.scenario.finger
+        if any(ld.kind == "follower" for ld in self.scenario.loads):
+            raise Unsupported("follower point loads: ccx's *CLOAD keeps its direction through a static step, so "
+                              "a follower's turn with the finger would need an outer iteration; dead loads only")
         self.mesh = abaqus.finger_mesh(f, *mesh_shape(s), s["element"])
         self.times = np.concatenate([[0.0], abaqus.solve_times(self.scenario, s["solve_times"])])
         self.act = actuation.Actuation(self.scenario)
@@ -122,8 +126,11 @@ class CalculixSolid(Backend):
         """Times that need a ccx step (the load changed since the last one) and, per solve time, the
         index of its step (-1: the unloaded rest state). ccx cannot converge a step without change."""
         act = self.act
-        load = (lambda t: act.supply(t)) if act.supply else (lambda t: act.prescribed(t))
-        previous = None if self.scenario.environment.g > 0 else 0.0  # rest state = no load, no gravity
+        points = lambda t: tuple(abaqus.load_magnitudes(self.scenario, [t])[0])
+        actuator = (lambda t: act.supply(t)) if act.supply else (lambda t: act.prescribed(t))
+        load = lambda t: (actuator(t), points(t))
+        rest = (0.0, tuple(0.0 for _ in self.scenario.loads))
+        previous = None if self.scenario.environment.g > 0 else rest  # rest state = no load, no gravity
         step_times, state_of = [], []
         for t in self.times:
             if previous is None or load(t) != previous:
@@ -200,7 +207,8 @@ class CalculixSolid(Backend):
         """Run ccx with the tip rotations [rad] of the steps; returns the states and the reaction
         moments about +y [N*m] at the tip, shape (steps,)."""
         opts = {**self.settings, "dialect": "calculix", "control": "rotation"}
-        lines, ids = abaqus.deck_lines(self.scenario, self.mesh, rotations, opts)
+        forces = abaqus.load_magnitudes(self.scenario, self.step_times)
+        lines, ids = abaqus.deck_lines(self.scenario, self.mesh, rotations, opts, forces)
         self.ccx_runs += 1
         proc, spent = ccx.run("\n".join(lines) + "\n", self.workdir, threads=self.settings["threads"],
                               timeout=self.settings["timeout"])

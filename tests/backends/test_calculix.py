@@ -97,3 +97,32 @@ def test_the_frictional_reference_holds_against_calculix_at_nu_0():
     t = np.array([n[2], 0.0, -n[0]])
     assert f @ n == pytest.approx(ref["contact_normal_force_n"], rel=0.02)
     assert f @ t == pytest.approx(ref["contact_tangential_force_n"], rel=0.02)
+
+
+def _tip_loaded(arclength: float, kind: str = "dead") -> spec.Scenario:
+    """The 100 x 20 x 6 mm finger at nu = 0 (the beam), no actuator, under P = 3 EI / L^2 along -z at
+    `arclength`, ramped over 0.5 s: Mattiasson's cantilever where the load is at the tip."""
+    finger = {"length": 0.1, "width": 0.02, "thickness": 0.006, "youngs_modulus": 3e6, "poisson_ratio": 0.0}
+    ei = 3e6 * 0.02 * 0.006**3 / 12
+    return spec.from_dict({
+        "id": "loaded-v1", "finger": finger, "actuator": {"model": "constant_moment", "moment": 0.0},
+        "environment": {"gravity": [0, 0, 0]}, "simulation": {"duration": 1.0, "output_interval": 0.5},
+        "loads": [{"arclength": arclength, "force": {"times": [0, 0.5], "values": [0, 3 * ei / 0.1**2]},
+                   "direction": [0, 0, -1], "kind": kind}]})
+
+
+@pytest.mark.parametrize("arclength", [0.1, 0.07, 0.0725])  # at the tip, on a section, between two
+def test_dead_point_loads_meet_the_elastica(arclength):
+    """Measured on 20x2x2: +0.08 % (tip, 56.5 deg), +0.11 % and +0.21 % (between sections, linear shares)."""
+    from trhbench import reference
+
+    sc = _tip_loaded(arclength)
+    tip = np.degrees(_solve(sc, solve_times=2).tip_angle_rad)
+    assert tip == pytest.approx(reference.static(sc)["tip_angle_deg"], rel=4e-3)
+
+
+def test_a_follower_point_load_is_unsupported():
+    from trhbench.backends.base import Unsupported
+
+    with pytest.raises(Unsupported, match="follower"):
+        _solve(_tip_loaded(0.1, kind="follower"))

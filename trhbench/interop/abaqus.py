@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trhbench import physics
 from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import Scenario
@@ -163,9 +164,10 @@ class DeckIds:
     cap_elements: list = field(default_factory=list)
 
 
-def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict) -> tuple[list[str], DeckIds]:
+def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict, forces=None) -> tuple[list[str], DeckIds]:
     """The whole input deck as lines, one *STEP per entry of `loads`, ramped within the step: tip
-    rotations [rad] (settings["control"] = "rotation") or tip moments [N*m] ("moment")."""
+    rotations [rad] (settings["control"] = "rotation") or tip moments [N*m] ("moment"); `forces`,
+    one row per step, the magnitudes [N] of the scenario's dead [[loads]] at the step's end."""
     dialect = settings["dialect"]
     obstacle_first = mesh.n_nodes + 1
     ref = obstacle_first + 8 * len(scenario.obstacles)
@@ -191,9 +193,48 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict) -> t
     lines += _contact(scenario, mesh, settings, ids)
     lines += ["*BOUNDARY", "BASE, 1, 3"] + [f"{name}, 1, 3" for name in ids.obstacle_sets]
     lines += _held_twist(scenario, ids, dialect)
+    if any(ld.kind == "follower" for ld in scenario.loads):
+        raise ValueError("a follower point load has no *CLOAD: a deck's concentrated loads are dead loads")
+    shares = [point_load_nodes(mesh, ids, ld.arclength) for ld in scenario.loads]
     for n, value in enumerate(loads):
-        lines += _step(scenario, ids, value, settings, first=n == 0)
+        point = _point_loads(scenario, shares, forces[n]) if shares else []
+        lines += _step(scenario, ids, value, settings, first=n == 0, point=point)
     return lines, ids
+
+
+def load_magnitudes(scenario: Scenario, times) -> np.ndarray:
+    """The [[loads]] magnitudes [N] at `times` [s], shape (len(times), loads)."""
+    ramps = [actuation.Ramp(ld.force) for ld in scenario.loads]
+    return np.array([[r(t) for r in ramps] for t in times]).reshape(len(times), len(ramps))
+
+
+def point_load_nodes(mesh: FingerMesh, ids: DeckIds, arclength: float) -> list[tuple[int, float]]:
+    """(node, share) that carry a point load at rest arclength s [m]: the two cross-sections around s
+    by linear interpolation, each share split evenly over its section's nodes (no couple about the
+    centreline); the rigid tip section through its reference node on the centreline."""
+    sections = mesh.stations()
+    x = np.array([mesh.coords[ids_[0] - 1, 0] for ids_ in sections])
+    k = int(np.clip(np.searchsorted(x, arclength) - 1, 0, len(x) - 2))
+    w = float(np.clip((arclength - x[k]) / (x[k + 1] - x[k]), 0.0, 1.0))
+    out = []
+    for index, weight in ((k, 1.0 - w), (k + 1, w)):
+        if weight <= 0.0:
+            continue
+        if index == len(sections) - 1:  # the tip section is the rigid body's
+            out.append((ids.ref_node, weight))
+        else:
+            out += [(int(node), weight / len(sections[index])) for node in sections[index]]
+    return out
+
+
+def _point_loads(scenario: Scenario, shares: list, magnitudes) -> list[str]:
+    """*CLOAD lines of the dead point loads at `magnitudes` [N]: every component written, zeros too,
+    since a load left out of a step keeps its last value (OP=MOD)."""
+    lines = ["*CLOAD"]
+    for ld, nodes, f in zip(scenario.loads, shares, magnitudes):
+        for node, share in nodes:
+            lines += [f"{node}, {dof}, {f * share * c:.12g}" for dof, c in enumerate(ld.direction, start=1)]
+    return lines
 
 
 def _nodes(scenario: Scenario, mesh: FingerMesh, dialect: str, cap) -> list[str]:
@@ -303,13 +344,14 @@ def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds
     return lines
 
 
-def _step(scenario: Scenario, ids: DeckIds, value: float, settings: dict, first: bool) -> list[str]:
+def _step(scenario: Scenario, ids: DeckIds, value: float, settings: dict, first: bool, point=()) -> list[str]:
     inc = settings["initial_increment"]
     lines = ["*STEP, NLGEOM, INC=1000", "*STATIC", f"{inc:g}, 1.0, {inc * 1e-4:g}, {max(inc, 0.25):g}"]
     # 10/16/30 iterations before the divergence check, the log-rate check and the cutback (ccx
     # defaults 4/8/16): the rigid tip converges steadily but slowly, the defaults cut it to tiny steps
     lines += ["*CONTROLS, PARAMETERS=TIME INCREMENTATION", CONTROLS]
     lines += _tip_load(ids, value, settings["control"], settings["dialect"])
+    lines += point
     if first:
         lines += _gravity(scenario)
     lines += ["*NODE PRINT, NSET=NFINGER", "U", "*NODE PRINT, NSET=TIPREF", "RF" if settings["dialect"] == "calculix" else "RF, RM"]
@@ -324,7 +366,7 @@ def solve_times(scenario: Scenario, count: int) -> np.ndarray:
     """`count` evenly spaced load times in (0, duration] plus the schedule's knots inside [s]."""
     duration = scenario.simulation.duration
     act = scenario.actuator
-    knots = [t for t in (act.pressure or act.moment)[0] if 0.0 < t < duration]
+    knots = [t for t in physics.schedule_knots(scenario) if 0.0 < t < duration]
     return np.unique(np.round(np.concatenate([np.linspace(0.0, duration, count + 1)[1:], knots]), 12))
 
 
@@ -344,8 +386,9 @@ def write_deck(scenario: Scenario, path, **settings) -> Path:
     f = scenario.finger
     mesh = finger_mesh(f, opts["elements_length"], opts["elements_width"], opts["elements_thickness"], opts["element"])
     act = actuation.Actuation(scenario)
-    moments = [act.moment(t, _arc_angle(scenario, t)) for t in solve_times(scenario, opts["solve_times"])]
-    lines, _ = deck_lines(scenario, mesh, moments, opts)
+    times = solve_times(scenario, opts["solve_times"])
+    moments = [act.moment(t, _arc_angle(scenario, t)) for t in times]
+    lines, _ = deck_lines(scenario, mesh, moments, opts, load_magnitudes(scenario, times))
     path = Path(path)
     path.write_text("\n".join(lines) + "\n", encoding="ascii")
     return path
