@@ -36,7 +36,7 @@ BAD = {
     "negative size": ("[finger]\nlength = '-5 mm'\n", "finger.length", "> 0"),
     "zero width": ("[finger]\nwidth = 0\n", "finger.width", "[m] > 0"),
     "unknown key": ("[finger]\ncolour = 'red'\n", "finger.colour", "unknown key"),
-    "unknown section": ("[fingers]\nlength = 1\n", "fingers", "unknown section"),
+    "unknown section": ("[fingertips]\nlength = 1\n", "fingertips", "unknown section"),
     "wrong dimension": ("[actuator]\npressure = '60 kg'\n", "actuator.pressure", "expected a pressure [Pa]"),
     "non-increasing times": ("[actuator]\npressure = {times = [0, 1, 0.5], values = [0, 1, 2]}\n",
                              "actuator.pressure", "strictly increasing"),

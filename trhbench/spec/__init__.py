@@ -12,16 +12,17 @@ import math
 import os
 import stat
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from trhbench.physics import bodies as solids
 from trhbench.physics import torque
 from trhbench.spec import units
-from trhbench.spec.fields import (REQUIRED, Choice, Field, Integer, Problems, Quantity, Schedule, Text,
-                             Vector, parse_table)
+from trhbench.spec.fields import (REQUIRED, Choice, Extents, Field, Integer, Problems, Quantity, Schedule,
+                                  Table, Text, Vector, parse_overrides, parse_table)
 
 SCHEMA_VERSION = 1
 # package data, so an installed wheel finds them as well as a checkout (scenarios/ is trhbench.scenarios)
@@ -33,6 +34,10 @@ MAX_SAMPLES = 100_000  # recorded samples per case (duration / output_interval)
 # Counts that size every engine's model and the reference's contact solve: ten thousand boxes were accepted.
 MAX_OBSTACLES = 100
 MAX_LOADS = 100
+MAX_FINGERS = 16  # each finger is a whole rod model in every engine; a hand has a few
+MAX_BODIES = 100
+PLACEMENT_RANGE = 10  # (finger lengths) how far from the origin a finger's clamp may be
+PERPENDICULAR = 1e-6  # largest |cos| between a finger's direction and curl (they are then made exactly so)
 MAX_SCENARIO_BYTES = 16 << 20  # a scenario of 10^4-knot schedules is ~0.3 MB; 150 MB of keys took 4.5 GB to report
 
 # Defaults are choices inside the seed's Table 1 ranges (TPU: E 1–5 MPa, nu 0.4–0.5,
@@ -79,7 +84,8 @@ ENVIRONMENT = {
     "gravity": Vector((0.0, 0.0, -9.81), "gravity vector; [0, 0, 0] turns it off", units.ACCELERATION, max_abs=1e4),
     "medium": Choice("air", "surrounding fluid; custom needs fluid_density and fluid_viscosity",
                      ("air", "fresh_water", "sea_water", "custom")),
-    "depth": Quantity(0.0, "depth of the clamp below the surface", units.LENGTH, ge=0, le=11000),
+    "depth": Quantity(0.0, "depth of the clamp (with [[fingers]]: of the origin, z up) below the surface",
+                      units.LENGTH, ge=0, le=11000),
     "fluid_density": Quantity(None, "override of the medium's density", units.DENSITY, gt=0, le=1e5),
     "fluid_viscosity": Quantity(None, "override of the medium's dynamic viscosity", units.VISCOSITY, gt=0, le=1e6),
     "drag_coefficient": Quantity(None, "normal drag coefficient C_D of the strip; default 1.2 "
@@ -104,6 +110,45 @@ LOAD = {
                         "tangent at the arclength", units.NONE, length=3, max_abs=1e6),
     "kind": Choice("dead", "dead (fixed in the world) or follower (turns with the finger)", ("dead", "follower")),
 }
+# [[fingers]]: several placed fingers instead of the single [finger] (issue 30). The single finger is
+# base [0, 0, 0], direction [1, 0, 0], curl [0, 0, -1].
+FINGERS = {
+    "base": Vector(REQUIRED, "clamp position (world); within 10 finger lengths of the origin", units.LENGTH, max_abs=1e7),
+    "direction": Vector(REQUIRED, "the straight finger's axis, from the clamp toward the tip (normalised)",
+                        units.NONE, max_abs=1e6),
+    "curl": Vector(REQUIRED, "the direction the finger bends toward under inflation, perpendicular to direction "
+                   "(normalised); direction and curl span its bending plane", units.NONE, max_abs=1e6),
+    "finger": Table({}, "this finger's own [finger] keys, e.g. [fingers.finger] length = '80 mm'; the others "
+                    "are inherited from [finger]", of="finger"),
+    "actuator": Table({}, "this finger's own [actuator] keys, e.g. its pressure schedule; the others are "
+                      "inherited from [actuator] (a different model drops the inherited pressure or moment it "
+                      "does not use)", of="actuator"),
+}
+# [[bodies]]: free rigid bodies (issue 30); gravity, buoyancy, drag and added mass act on them with the
+# same [environment] as on the fingers.
+BODY = {
+    "shape": Choice(REQUIRED, "body shape", ("box", "sphere", "cylinder")),
+    "size": Extents(REQUIRED, "full extents: box [x, y, z] edges (in its own axes); sphere [diameter]; "
+                    "cylinder [diameter, length], its axis along its own z"),
+    "mass": Quantity(None, "mass; give mass or density, not both", units.MASS, gt=0, within=(1e-9, 1e6)),
+    "density": Quantity(None, "density; give mass or density, not both", units.DENSITY, gt=0, within=(1, 1e5)),
+    "position": Vector(REQUIRED, "centre at t = 0 (world)", units.LENGTH, max_abs=1e7),
+    "rotation": Vector((0.0, 0.0, 0.0), "orientation at t = 0 from the world axes, as a rotation vector (axis "
+                       "times angle): ['0 deg', '30 deg', '0 deg'] turns it 30 deg about +y; plain numbers are radians",
+                       units.NONE, max_abs=10),
+    "friction": Quantity(0.0, "Coulomb friction coefficient against the fingers", units.NONE, ge=0, le=100),
+    "support_removed_at": Quantity(None, "until this time a support carries the body's net weight (gravity less "
+                                   "buoyancy), and the body is otherwise free; unset: no support, the weight acts "
+                                   "from t = 0", units.TIME, ge=0, le=1e6),
+    "support_release_time": Quantity(0.0, "the support's force ramps from the net weight to zero over this time "
+                                     "from support_removed_at; 0 removes it at once", units.TIME, ge=0, le=1e6),
+    "drag_coefficient": Quantity(None, "C_D of the drag 1/2 C_D rho A v^2 against the motion, A the area "
+                                 "projected normal to it; default box 1.05 (a cube face-on), sphere 0.5, cylinder 1.2 (cross-flow)",
+                                 units.NONE, ge=0, le=100),
+    "added_mass_coefficient": Quantity(None, "added mass as a fraction of the displaced fluid's mass, the same "
+                                       "in every direction; default box 0.69 (a cube, DNV-RP-H103), sphere 0.5, "
+                                       "cylinder 1.0 (cross-flow)", units.NONE, ge=0, le=100),
+}
 SIMULATION = {
     "duration": Quantity(REQUIRED, "simulated time", units.TIME, gt=0, le=1e6),
     "output_interval": Quantity(0.01, "sampling interval of the recorded series", units.TIME, gt=0, within=(1e-6, 1e6)),
@@ -114,7 +159,7 @@ TOP = {
     "description": Text("", "what the scenario tests"),
 }
 SECTIONS = {"": TOP, "finger": FINGER, "actuator": ACTUATOR, "environment": ENVIRONMENT,
-            "obstacles": OBSTACLE, "loads": LOAD, "simulation": SIMULATION}
+            "obstacles": OBSTACLE, "loads": LOAD, "fingers": FINGERS, "bodies": BODY, "simulation": SIMULATION}
 
 # Contact-geometry fields whose default is the geometry every spec had before they existed.
 CONTACT_DEFAULTS = {"tip": "rounded", "contact_thickness": None}
@@ -229,6 +274,75 @@ class Load:
 
 
 @dataclass(frozen=True)
+class PlacedFinger:
+    """One of [[fingers]]: the clamp `base` [m], the unit `direction` of the straight finger and the
+    unit `curl` it bends toward (perpendicular to direction), world frame; its own finger and actuator
+    ([finger] and [actuator] with its overrides)."""
+
+    base: tuple
+    direction: tuple
+    curl: tuple
+    finger: Finger
+    actuator: Actuator
+
+    @property
+    def frame(self) -> np.ndarray:
+        """The finger's own axes in the world, shape (3, 3): columns x (direction), y (direction x curl)
+        and z (-curl), so that in its frame the finger lies along +x and curls toward -z."""
+        d, c = np.asarray(self.direction, float), np.asarray(self.curl, float)
+        return np.column_stack([d, np.cross(d, c), -c])
+
+    def to_world(self, points) -> np.ndarray:
+        """Points in the finger's frame, shape (n, 3) [m], in the world, shape (n, 3) [m]."""
+        return np.asarray(self.base, float) + np.asarray(points, float) @ self.frame.T
+
+
+def single_finger(finger: Finger, actuator: Actuator) -> PlacedFinger:
+    """The single [finger] as placed: clamped at the origin along +x, curling toward -z."""
+    return PlacedFinger((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0), finger, actuator)
+
+
+@dataclass(frozen=True)
+class Body:
+    """One of [[bodies]]: a free rigid `shape` of full extents `size` [m] (box edges; sphere diameter;
+    cylinder diameter and length, axis along its z), `mass` [kg], centre `position` [m] and
+    `rotation` vector [rad] at t = 0, `friction` against the fingers, the support's removal time and
+    release time [s] (None: no support), and its drag and added-mass coefficients."""
+
+    shape: str
+    size: tuple
+    mass: float
+    position: tuple
+    rotation: tuple
+    friction: float
+    support_removed_at: float | None
+    support_release_time: float
+    drag_coefficient: float
+    added_mass_coefficient: float
+
+    @property
+    def volume(self) -> float:
+        """[m^3]."""
+        return solids.volume(self.shape, self.size)
+
+    @property
+    def density(self) -> float:
+        """Mean density [kg/m^3]."""
+        return self.mass / self.volume
+
+    def support_share(self, t: float) -> float:
+        """The share of the body's net weight the support carries at time t [s]: 1 until
+        support_removed_at, then down linearly to 0 over support_release_time (0 without a support)."""
+        if self.support_removed_at is None:
+            return 0.0
+        if t <= self.support_removed_at:
+            return 1.0
+        if self.support_release_time <= 0:
+            return 0.0
+        return max(0.0, 1.0 - (t - self.support_removed_at) / self.support_release_time)
+
+
+@dataclass(frozen=True)
 class Simulation:
     duration: float
     output_interval: float
@@ -249,11 +363,29 @@ class Scenario:
     backends: dict = field(default_factory=dict, compare=False, hash=False)
     source: str = field(default="<memory>", compare=False, hash=False)
     loads: tuple = ()  # Load, after the unhashed fields so that positional construction is unchanged
+    fingers: tuple = ()  # PlacedFinger of [[fingers]]; empty: the single [finger] (`all_fingers`)
+    bodies: tuple = ()  # Body of [[bodies]]
 
     @property
     def name(self) -> str:
         """Scenario id without its version suffix."""
         return self.id.rsplit("-v", 1)[0]
+
+    @property
+    def all_fingers(self) -> tuple:
+        """Every finger as a PlacedFinger: [[fingers]], or the single [finger] (`single_finger`)."""
+        return self.fingers or (single_finger(self.finger, self.actuator),)
+
+    def in_finger_frame(self, index: int) -> "Scenario":
+        """Finger `index` of `all_fingers` alone as a single-finger scenario in its own frame (clamp at
+        the origin along +x, curling toward -z): its finger and actuator, gravity turned into its frame,
+        the depth of its clamp; no obstacles, loads, bodies or other fingers (they are in the world)."""
+        placed, env = self.all_fingers[index], self.environment
+        g = placed.frame.T @ np.asarray(env.gravity, float)
+        g[np.abs(g) <= 1e-12 * max(np.linalg.norm(g), 1e-300)] = 0.0  # rounding off an in-plane gravity
+        local = replace(env, gravity=tuple(g.tolist()), depth=env.depth - placed.base[2])
+        return Scenario(self.id, self.title, self.description, placed.finger, placed.actuator, local, (),
+                        self.simulation, {}, self.source)
 
     @property
     def frictional(self) -> bool:
@@ -264,8 +396,9 @@ class Scenario:
         """Everything that defines the physics (not the engine settings), as plain data."""
         data = asdict(self)
         data.pop("backends"), data.pop("source")
-        if not data["loads"]:  # a spec without [[loads]] keeps the hash it had before they existed
-            del data["loads"]
+        for key in ("loads", "fingers", "bodies"):  # a spec without them keeps the hash it had before they existed
+            if not data[key]:
+                del data[key]
         for key, default in CONTACT_DEFAULTS.items():  # unset, they leave the hash of older specs as it was
             if data["finger"][key] == default:
                 del data["finger"][key]
@@ -308,18 +441,18 @@ def _environment(raw: dict, finger: dict, problems: Problems) -> Environment | N
     return Environment(raw["gravity"], medium, raw["depth"], rho, mu, cd, ca)
 
 
-def _check_actuator(act: dict, problems: Problems) -> None:
+def _check_actuator(act: dict, problems: Problems, where: str = "actuator") -> None:
     needs = {"flexor": "pressure", "extensor": "pressure", "constant_moment": "moment"}[act["model"]]
     other = "moment" if needs == "pressure" else "pressure"
     if act[needs] is None:
-        problems.add(f"actuator.{needs}", REQUIRED, f"required for model = {act['model']!r}")
+        problems.add(f"{where}.{needs}", REQUIRED, f"required for model = {act['model']!r}")
     if act[other] is not None:
-        problems.add(f"actuator.{other}", REQUIRED, f"not used by model = {act['model']!r}; remove it")
+        problems.add(f"{where}.{other}", REQUIRED, f"not used by model = {act['model']!r}; remove it")
     if act["model"] == "flexor" and None not in (act["segment_width"], act["tube_radius"], act["segments"]):
         theta = np.linspace(0.0, 2 * np.pi * 0.999, 400)
         a = torque.flexor_half_width(theta, act["segments"], act["segment_width"], act["tube_radius"])
         if np.max(a) >= act["tube_radius"]:
-            problems.add("actuator", REQUIRED,
+            problems.add(where, REQUIRED,
                          f"flexor model out of range: eq 4 gives a = {np.max(a) * 1e3:.3g} mm >= tube_radius "
                          f"= {act['tube_radius'] * 1e3:.3g} mm (need a < r: narrower segment_width or more segments)")
 
@@ -352,7 +485,7 @@ def _checked_loads(loads: list[dict], finger: dict, problems: Problems) -> list[
 
 
 def _array_of_tables(data: dict, name: str, fields: dict, problems: Problems, most: int) -> list[dict]:
-    """The parsed tables of [[name]] (at most `most`), those with every field valid (the others are in `problems`)."""
+    """The parsed tables of [[name]] (at most `most`), those without a problem (the others are in `problems`)."""
     items = data.get(name, [])
     if not isinstance(items, list):
         problems.add(name, items, f"expected an array of tables [[{name}]]")
@@ -360,8 +493,128 @@ def _array_of_tables(data: dict, name: str, fields: dict, problems: Problems, mo
     if len(items) > most:
         problems.add(name, REQUIRED, f"{len(items)} tables [[{name}]]: expected at most {most}")
         return []
-    parsed = [parse_table(item, fields, f"{name}[{i}]", problems) for i, item in enumerate(items)]
-    return [t for t in parsed if None not in t.values()]
+    out = []
+    for i, item in enumerate(items):
+        before = len(problems.lines) + problems.more
+        table = parse_table(item, fields, f"{name}[{i}]", problems)
+        if len(problems.lines) + problems.more == before:
+            out.append(table)
+    return out
+
+
+def _placed_fingers(tables: list[dict], raw: dict, problems: Problems) -> list[PlacedFinger]:
+    """[[fingers]] with their [finger] and [actuator] overrides merged in and their axes made unit."""
+    out = []
+    for i, table in enumerate(tables):
+        where = f"fingers[{i}]"
+        finger = {**raw["finger"], **parse_overrides(table["finger"], FINGER, f"{where}.finger", problems)}
+        over = parse_overrides(table["actuator"], ACTUATOR, f"{where}.actuator", problems)
+        act = {**raw["actuator"], **over}
+        if over.get("model", act["model"]) != raw["actuator"]["model"]:  # the inherited schedule of another model
+            act.update({k: over.get(k) for k in ("pressure", "moment")})
+        _check_actuator(act, problems, f"{where}.actuator")
+        axes = _finger_axes(table, where, problems)
+        reach = PLACEMENT_RANGE * finger["length"]
+        if np.linalg.norm(table["base"]) > reach:
+            problems.add(f"{where}.base", list(table["base"]), f"expected within {PLACEMENT_RANGE} finger lengths "
+                         f"({reach:g} m) of the origin")
+        if axes is not None:
+            out.append(PlacedFinger(tuple(table["base"]), *axes, Finger(**finger), Actuator(**act)))
+    return out
+
+
+def _finger_axes(table: dict, where: str, problems: Problems) -> tuple | None:
+    """(direction, curl) as unit vectors, curl made exactly perpendicular; None (and a problem) if they
+    are zero or not perpendicular."""
+    unit = {}
+    for key in ("direction", "curl"):
+        v = np.asarray(table[key], float)
+        norm = float(np.linalg.norm(v))
+        if not (norm > 0 and math.isfinite(norm)):
+            problems.add(f"{where}.{key}", list(table[key]), "expected a nonzero vector (it is normalised)")
+        else:
+            unit[key] = v / norm
+    if len(unit) < 2:
+        return None
+    d, c = unit["direction"], unit["curl"]
+    if abs(d @ c) > PERPENDICULAR:
+        angle = math.degrees(math.acos(min(1.0, max(-1.0, float(d @ c)))))
+        problems.add(f"{where}.curl", list(table["curl"]), f"expected a direction perpendicular to {where}.direction "
+                     f"(they are {angle:.6g} deg apart, not 90)")
+        return None
+    c = c - (d @ c) * d
+    return tuple(d.tolist()), tuple((c / np.linalg.norm(c)).tolist())
+
+
+SIZE_DOC = {"box": "[x, y, z] edges", "sphere": "[diameter]", "cylinder": "[diameter, length]"}
+
+
+def _checked_bodies(tables: list[dict], problems: Problems) -> list[Body]:
+    """[[bodies]] with a size of their shape's count, exactly one of mass or density, and their
+    shape's default fluid coefficients."""
+    out = []
+    for i, b in enumerate(tables):
+        where, shape = f"bodies[{i}]", b["shape"]
+        count = solids.SIZE_COUNT[shape]
+        if len(b["size"]) != count:
+            problems.add(f"{where}.size", list(b["size"]), f"expected {count} length(s) [m] for a {shape}: {SIZE_DOC[shape]}")
+            continue
+        if (b["mass"] is None) == (b["density"] is None):
+            problems.add(f"{where}.mass", REQUIRED, "expected exactly one of mass [kg] or density [kg/m^3]")
+            continue
+        if b["support_release_time"] > 0 and b["support_removed_at"] is None:
+            problems.add(f"{where}.support_release_time", b["support_release_time"],
+                         "not used without support_removed_at: set it, or remove this")
+        volume = solids.volume(shape, b["size"])
+        mass = b["mass"] if b["mass"] is not None else b["density"] * volume
+        cd = solids.DRAG_COEFFICIENT[shape] if b["drag_coefficient"] is None else b["drag_coefficient"]
+        ca = solids.ADDED_MASS_COEFFICIENT[shape] if b["added_mass_coefficient"] is None else b["added_mass_coefficient"]
+        out.append(Body(shape, b["size"], mass, b["position"], b["rotation"], b["friction"], b["support_removed_at"],
+                        b["support_release_time"], cd, ca))
+    return out
+
+
+def _check_placement(fingers: list[PlacedFinger], bodies: list[Body], obstacles: list, env: Environment,
+                     problems: Problems, placed: bool) -> None:
+    """Nothing overlaps at t = 0 (solids that touch may: a sample may rest on an obstacle), and in a
+    liquid every clamp and body is below the surface. `placed`: the fingers are [[fingers]] (the
+    single [finger] was checked against the obstacles by `_check_obstacles`)."""
+    strips = [solids.strip_solid(f) for f in fingers]
+    for j, strip in enumerate(strips if placed else []):
+        for k in range(j):
+            if solids.overlap(strip, strips[k]):
+                problems.add(f"fingers[{j}]", REQUIRED, f"intersects fingers[{k}] in their straight rest positions")
+        for i, ob in enumerate(obstacles):
+            if solids.overlap(strip, solids.obstacle_solid(ob)):
+                problems.add(f"obstacles[{i}]", REQUIRED, f"intersects fingers[{j}] in its straight rest position")
+    shapes = [solids.body_solid(b) for b in bodies]
+    for i, shape in enumerate(shapes):
+        where = f"bodies[{i}]"
+        for j, strip in enumerate(strips):
+            if solids.overlap(shape, strip):
+                finger = f"fingers[{j}]" if placed else "the finger"
+                problems.add(where, REQUIRED, f"overlaps {finger} at t = 0 (its straight rest strip)")
+        for k in range(i):
+            if solids.overlap(shape, shapes[k]):
+                problems.add(where, REQUIRED, f"overlaps bodies[{k}] at t = 0")
+        for k, ob in enumerate(obstacles):
+            if solids.overlap(shape, solids.obstacle_solid(ob)):
+                problems.add(where, REQUIRED, f"overlaps obstacles[{k}] at t = 0 (touching is allowed)")
+    if env.medium != "air":
+        _check_submerged(fingers if placed else [], bodies, env, problems)
+
+
+def _check_submerged(fingers: list[PlacedFinger], bodies: list[Body], env: Environment, problems: Problems) -> None:
+    """Clamps and bodies above the surface of a liquid (environment.depth is the origin's depth, z up)."""
+    for j, f in enumerate(fingers):
+        if f.base[2] > env.depth:
+            problems.add(f"fingers[{j}].base", list(f.base), f"the clamp is above the surface of the {env.medium}: "
+                         f"expected z <= environment.depth = {env.depth:g} m")
+    for i, body in enumerate(bodies):
+        top = float(solids.body_solid(body).support(np.array([0.0, 0.0, 1.0]))[2])
+        if top > env.depth:
+            problems.add(f"bodies[{i}].position", list(body.position), f"the body reaches above the surface of the "
+                         f"{env.medium} (top at z = {top:g} m): expected it all below z = environment.depth = {env.depth:g} m")
 
 
 def from_dict(data: dict, source: str = "<memory>") -> Scenario:
@@ -379,6 +632,8 @@ def from_dict(data: dict, source: str = "<memory>") -> Scenario:
            for name in ("finger", "actuator", "environment", "simulation")}
     obstacles = [Obstacle(**ob) for ob in _array_of_tables(data, "obstacles", OBSTACLE, problems, MAX_OBSTACLES)]
     loads = _array_of_tables(data, "loads", LOAD, problems, MAX_LOADS)
+    finger_tables = _array_of_tables(data, "fingers", FINGERS, problems, MAX_FINGERS)
+    body_tables = _array_of_tables(data, "bodies", BODY, problems, MAX_BODIES)
     backends = data.get("backends", {})
     if not isinstance(backends, dict) or not all(isinstance(v, dict) for v in backends.values()):
         problems.add("backends", backends, "expected tables [backends.NAME] of engine settings")
@@ -386,9 +641,19 @@ def from_dict(data: dict, source: str = "<memory>") -> Scenario:
     if problems.lines:
         raise SpecError(problems.lines)
     _check_actuator(raw["actuator"], problems)
-    _check_obstacles(obstacles, raw["finger"], problems)
+    fingers = _placed_fingers(finger_tables, raw, problems)
+    if fingers and loads:
+        problems.add("loads", REQUIRED, "[[loads]] act on the single [finger]; with [[fingers]] expected none")
+    if not finger_tables:
+        _check_obstacles(obstacles, raw["finger"], problems)
     loads = _checked_loads(loads, raw["finger"], problems)
+    bodies = _checked_bodies(body_tables, problems)
     env = _environment(raw["environment"], raw["finger"], problems)
+    if problems.lines:
+        raise SpecError(problems.lines)
+    if fingers or bodies:
+        placed = fingers or [single_finger(Finger(**raw["finger"]), Actuator(**raw["actuator"]))]
+        _check_placement(placed, bodies, obstacles, env, problems, bool(fingers))
     sim = raw["simulation"]
     if sim["output_interval"] > sim["duration"]:
         problems.add("simulation.output_interval", sim["output_interval"],
@@ -401,7 +666,7 @@ def from_dict(data: dict, source: str = "<memory>") -> Scenario:
         raise SpecError(problems.lines)
     return Scenario(top["id"], top["title"], top["description"], Finger(**raw["finger"]),
                     Actuator(**raw["actuator"]), env, tuple(obstacles), Simulation(**sim),
-                    backends, source, tuple(loads))
+                    backends, source, tuple(loads), tuple(fingers), tuple(bodies))
 
 
 class InputError(ValueError):
@@ -493,8 +758,13 @@ def schema_markdown() -> str:
            "Generated from `trhbench/spec/__init__.py` (`bench schema`); values are SI numbers or quantity strings "
            "such as `\"100 mm\"`, `\"60 kPa\"`, `\"1.15 g/cm^3\"`, checked for dimension. Unknown keys are errors.",
            "The finger is a strip clamped at the origin along +x, width along y; inflation curls the tip toward -z.", ""]
+    titles = {"": "Top level", "obstacles": f"[[obstacles]] (at most {MAX_OBSTACLES})",
+              "loads": f"[[loads]] (at most {MAX_LOADS})",
+              "fingers": f"[[fingers]] (at most {MAX_FINGERS}; none: the single [finger] at the origin along +x, "
+                         "curling toward -z)",
+              "bodies": f"[[bodies]] (at most {MAX_BODIES})"}
     for name, fields in SECTIONS.items():
-        title = {"": "Top level", "obstacles": "[[obstacles]] (any number)"}.get(name, f"[{name}]")
+        title = titles.get(name, f"[{name}]")
         out += [f"## {title}", "", "| key | expected | default | meaning |", "|---|---|---|---|"]
         out += [f"| `{key}` | {f.expected()} | {_shown_default(f)} | {f.doc} |" for key, f in fields.items()]
         out.append("")

@@ -168,6 +168,42 @@ class Vector(Field):
 
 
 @dataclass(frozen=True)
+class Extents(Field):
+    """A list of 1 to `most` positive lengths [m] (a body's size: how many depends on its shape),
+    each within `within` (SI)."""
+
+    most: int = 3
+    within: tuple = (1e-5, 100.0)
+
+    def parse(self, value):
+        if not isinstance(value, list) or not 1 <= len(value) <= self.most:
+            raise FieldError(f"expected {self.expected()}")
+        item = Quantity(dim=units.LENGTH, gt=0.0, within=self.within)
+        try:
+            return tuple(item.parse(v) for v in value)
+        except FieldError:
+            raise FieldError(f"expected {self.expected()}") from None
+
+    def expected(self) -> str:
+        return (f"a list of 1 to {self.most} lengths [m], each within [{self.within[0]:g}, {self.within[1]:g}]")
+
+
+@dataclass(frozen=True)
+class Table(Field):
+    """A sub-table of keys of another section (`of`, e.g. "finger"), parsed where it is merged."""
+
+    of: str = ""
+
+    def parse(self, value):
+        if not isinstance(value, dict):
+            raise FieldError(f"expected {self.expected()}")
+        return value
+
+    def expected(self) -> str:
+        return f"a table of [{self.of}] keys"
+
+
+@dataclass(frozen=True)
 class Schedule(Field):
     """A constant or a piecewise-linear `{times = [...], values = [...]}` (times in s, increasing).
 
@@ -241,6 +277,17 @@ def _short_repr(value, limit: int = 120) -> str:
         return "<nested too deeply>"
     text = text.replace("\n", "\\n")
     return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+
+
+def parse_overrides(table: dict, fields: dict, where: str, problems: Problems) -> dict:
+    """The keys of `table` that are set, parsed against `fields` (no defaults filled in: the rest
+    is inherited); unknown keys and bad values go to `problems`, and a bad value is left out."""
+    known = {k: f for k, f in fields.items() if k in table}
+    for key in table:
+        if key not in fields:
+            problems.add(f"{where}.{key}", REQUIRED, f"unknown key; expected one of {', '.join(fields)}")
+    parsed = parse_table({k: table[k] for k in known}, known, where, problems)
+    return {k: v for k, v in parsed.items() if v is not None}
 
 
 def parse_table(table: dict, fields: dict, where: str, problems: Problems) -> dict:
