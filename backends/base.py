@@ -127,6 +127,10 @@ class Backend:
     models_square_tip: bool = False
     models_contact_thickness: bool = False
     models_point_loads: bool = False  # [[loads]]: dead and follower forces at an arclength
+    # [[fingers]] and [[bodies]] (issue 30): False here, so that no backend simulates the single
+    # [finger] for a scenario of placed fingers or free bodies; an adapter that builds them says True.
+    models_several_fingers: bool = False
+    models_free_bodies: bool = False
     reports_contact_force: bool | None = None  # net force on the obstacles (else None: no force metrics)
     # no process-wide engine state: several cases may run one after another in one worker process
     # (`bench run/sweep --batch`, default batches for such backends); False keeps one process per case
@@ -239,7 +243,12 @@ CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
     "models_square_tip": "a square tip (finger.tip)",
     "models_contact_thickness": "a contact thickness other than the finger's thickness",
     "models_point_loads": "point loads ([[loads]])",
+    "models_several_fingers": "placed fingers ([[fingers]])",
+    "models_free_bodies": "free bodies ([[bodies]])",
 }
+# The reason of a capability no adapter has yet, where a class gives none of its own in `why_not`.
+NOT_BUILT_YET = dict.fromkeys(("models_several_fingers", "models_free_bodies"),
+                              "its adapter builds the single [finger] at the origin and no free bodies")
 DECLARED = ("quasi_static", *CAPABILITIES, "reports_contact_force")  # every capability a class may declare
 
 
@@ -251,7 +260,8 @@ def needed_capabilities(cls, scenario: Scenario) -> list[str]:
              "models_out_of_plane_gravity": physics.has_out_of_plane_gravity(scenario),
              "models_square_tip": bool(boxes) and scenario.finger.tip == "square",
              "models_contact_thickness": bool(boxes) and not scenario.finger.own_contact_thickness,
-             "models_point_loads": bool(scenario.loads)}
+             "models_point_loads": bool(scenario.loads),
+             "models_several_fingers": bool(scenario.fingers), "models_free_bodies": bool(scenario.bodies)}
     dense = scenario.fluid_loads_matter and cls.quasi_static is not True  # they vanish at equilibrium
     needs["models_drag"] = needs["models_added_mass"] = dense
     return [name for name in CAPABILITIES if needs[name]]
@@ -266,7 +276,8 @@ def unsupported_reason(cls, scenario: Scenario) -> str | None:
         return None
     names = [CAPABILITIES[name] for name in lacking]
     what = " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
-    why = [cls.why_not[name] for name in lacking if name in cls.why_not]
+    why = [cls.why_not.get(name, NOT_BUILT_YET.get(name)) for name in lacking]
+    why = [w for w in why if w]
     return f"the scenario needs {what}, which this backend does not model" + "".join(f" ({w})" for w in dict.fromkeys(why))
 
 
