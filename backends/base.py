@@ -248,7 +248,7 @@ CAPABILITIES = {  # attribute: what the scenario needs, in the uniform message
 }
 # The reason of a capability no adapter has yet, where a class gives none of its own in `why_not`.
 NOT_BUILT_YET = dict.fromkeys(("models_several_fingers", "models_free_bodies"),
-                              "its adapter builds the single [finger] at the origin and no free bodies")
+                              "its adapter builds one [finger], no bodies")
 DECLARED = ("quasi_static", *CAPABILITIES, "reports_contact_force")  # every capability a class may declare
 
 

@@ -14,7 +14,7 @@ FINGER = "[[fingers]]\nbase = [0, 0, 0.05]\ndirection = [1, 0, 0]\ncurl = [0, 0,
 def test_every_backend_refuses_the_pinch_with_its_reason(name):
     reason = unsupported_reason(registry.load_class(name), make("[actuator]\npressure = '10 kPa'\n" + FINGER + BODY))
     assert reason and "placed fingers ([[fingers]])" in reason and "free bodies ([[bodies]])" in reason
-    assert "its adapter builds the single [finger]" in reason
+    assert reason.endswith("(its adapter builds one [finger], no bodies)") and len(reason) <= 160  # whole in the table
 
 
 def test_one_placed_finger_or_one_body_is_enough_to_refuse():
