@@ -51,8 +51,10 @@ class Elastica:
     parameter theta (tip angle, the actuator's input) and, with a tip contact, its force lambda.
     """
 
-    def __init__(self, scenario: Scenario, t: float, tip_force=(0.0, 0.0)):
-        """`tip_force` is a fixed external force on the tip, world (x, z) [N] (validation cases)."""
+    def __init__(self, scenario: Scenario, t: float, tip_force=(0.0, 0.0), tip_couple: float = 0.0):
+        """`tip_force` is a fixed external force on the tip, world (x, z) [N] (validation cases, the
+        pinch's share of the body's weight); `tip_couple` a fixed external couple on the tip [N*m],
+        positive curling like the actuator (toward -z)."""
         f, env = scenario.finger, scenario.environment
         if abs(env.gravity[1]) > 1e-12:
             raise ModelRangeError("the planar reference needs gravity in the x–z plane")
@@ -62,6 +64,7 @@ class Elastica:
         w = net_weight_per_length(scenario)
         self.load = np.array([w[0], -w[2]]) * self.L**3 / self.EI  # scaled (u, v) load per length
         self.tip_force = np.array([tip_force[0], -tip_force[1]]) * self.L**2 / self.EI
+        self.tip_couple = tip_couple * self.L / self.EI
 
     def _moment(self, theta: float) -> float:
         # Newton iterates may stray past the model's range; the converged theta is checked in solve()
@@ -76,8 +79,8 @@ class Elastica:
         return np.vstack([m + self._moment(p[0]), np.cos(phi), np.sin(phi),
                           -(np.cos(phi) * nv - np.sin(phi) * nu)])
 
-    def solve(self, guess=None, face=None) -> "solve_bvp":
-        """Solve; `face` = (unit outward normal (u, v), offset d) pins the tip to n.r = d."""
+    def solve(self, guess=None, face=None, tol: float = 1e-8) -> "solve_bvp":
+        """Solve to solve_bvp's `tol`; `face` = (unit outward normal (u, v), offset d) pins the tip to n.r = d."""
         normal = None if face is None else np.asarray(face[0], float)
         sigma = np.linspace(0, 1, 41) if guess is None else guess.x
         if guess is None:
@@ -90,10 +93,10 @@ class Elastica:
 
         def bc(ya, yb, p):
             pin = (normal @ yb[1:3] - face[1] / self.L) if normal is not None else p[1]
-            return np.array([ya[0], ya[1], ya[2], yb[3], yb[0] - p[0], pin])
+            return np.array([ya[0], ya[1], ya[2], yb[3] - self.tip_couple, yb[0] - p[0], pin])
 
         sol = solve_bvp(lambda s, y, p: self._rhs(s, y, p, normal), bc, sigma, y0, p=p0,
-                        tol=1e-8, max_nodes=20000)
+                        tol=tol, max_nodes=20000)
         if not sol.success:
             raise ModelRangeError(f"elastica did not converge: {sol.message}")
         self.act.moment(self.t, float(sol.p[0]))  # raises if the equilibrium is outside the model's range
