@@ -6,6 +6,10 @@ A scenario has two references, each offering the final state and the state at an
 - `dynamic`: the converged planar Kirchhoff rod in time (`trhbench.reference.dynamics`), with inertia,
   damping, drag and added mass; scores the motion.
 
+A scenario with [[fingers]] or [[bodies]] has the pinch reference as its static part
+(`trhbench.reference.pinch`: two mirrored fingers holding a box; anything else is a `problem`, its
+rows a cross-engine comparison) and no dynamic part yet.
+
 Both are plain dicts once computed (`static(scenario)`, `dynamic(scenario)`), so that each is
 computed once per scenario in an isolated process with a timeout (`trhbench.run.runner.reference_for`
 joins them), cached on disk by spec hash, stored in results.json and read back without
@@ -30,6 +34,10 @@ COARSE_PATH = 20  # load steps of the coarser continuation that bounds the stati
 
 def static(scenario: Scenario) -> dict:
     """The static reference as a dict: final state, contact, and the error estimate [deg, N]."""
+    if scenario.fingers or scenario.bodies:
+        from trhbench.reference import pinch
+
+        return pinch.static(scenario)
     t_end = scenario.simulation.duration
     try:
         fine, contacts = _final_with_contacts(scenario, t_end)
@@ -89,6 +97,9 @@ def dynamic(scenario: Scenario) -> dict:
     from trhbench.reference.dynamics import dynamic_reference
     from trhbench.spec import output_times
 
+    if scenario.fingers or scenario.bodies:
+        return {"problem": "no dynamic reference for placed fingers or free bodies yet (issue 30: the pinch "
+                           "has a static reference only); the transient is a cross-engine comparison"}
     times = np.concatenate([[0.0], output_times(scenario)])
     try:
         sol = dynamic_reference(scenario, times)
