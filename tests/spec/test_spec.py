@@ -12,7 +12,8 @@ from trhbench.run import simulate
 
 def test_shipped_scenarios_load_with_versioned_ids():
     ids = {spec.load(p).id for p in spec.shipped()}
-    assert ids == {"fold_inflation-v1", "grasp_cube-v1", "grasp_cube_friction-v1", "grasp_cube_underwater-v1", "underwater_drag-v1", "underwater_release-v1", "wrap_edge-v1", "friction_slide-v1"}
+    assert ids == {"fold_inflation-v1", "grasp_cube-v1", "grasp_cube_friction-v1", "grasp_cube_underwater-v1", "underwater_drag-v1", "underwater_release-v1", "wrap_edge-v1", "friction_slide-v1",
+                   "pinch_box-v1", "pinch_sample_underwater-v1"}
 
 
 def test_schema_doc_is_generated_from_the_field_tables():
@@ -36,7 +37,7 @@ BAD = {
     "negative size": ("[finger]\nlength = '-5 mm'\n", "finger.length", "> 0"),
     "zero width": ("[finger]\nwidth = 0\n", "finger.width", "[m] > 0"),
     "unknown key": ("[finger]\ncolour = 'red'\n", "finger.colour", "unknown key"),
-    "unknown section": ("[fingers]\nlength = 1\n", "fingers", "unknown section"),
+    "unknown section": ("[fingertips]\nlength = 1\n", "fingertips", "unknown section"),
     "wrong dimension": ("[actuator]\npressure = '60 kg'\n", "actuator.pressure", "expected a pressure [Pa]"),
     "non-increasing times": ("[actuator]\npressure = {times = [0, 1, 0.5], values = [0, 1, 2]}\n",
                              "actuator.pressure", "strictly increasing"),
