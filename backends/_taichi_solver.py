@@ -53,6 +53,7 @@ class MpmSolver:
     mls: bool  # MLS weight gradient (mpm99) instead of the B-spline's
     lattice: bool  # deformation gradient from the particle lattice instead of integrated
     by_particle: bool  # box contact at the surface particles instead of the grid boundary
+    n_loads: int  # point loads ([[loads]]); none compiles the kernels without them
 
     def __post_init__(self):
         self._constants()
@@ -114,6 +115,10 @@ class MpmSolver:
         self.bin_box = ti.Vector.field(4, int, nb)  # node range touched by each bin's particles
         self.col_lo, self.col_hi = ti.field(int, g), ti.field(int, g)  # node rows j touched in each column i
         self.theta = ti.field(float, ())
+        slots = max(self.n_loads, 1)  # point loads: the pair of bins each is shared by (-1: the clamp),
+        self.load_bins, self.load_w = ti.Vector.field(2, int, slots), vec(2, float, slots)  # their shares [-],
+        self.load_dir, self.load_follow = vec(2, float, slots), ti.field(int, slots)  # rest direction, 1: follower
+        self.load_mag = ti.field(float, slots)  # and the magnitude [N] of the next step
         self.escaped = ti.field(int, ())  # 1 once a particle left the grid (or became NaN)
 
     @ti.func
@@ -666,7 +671,8 @@ class MpmSolver:
     @ti.func
     def bin_loads(self, moment):
         """Actuator couple [N*m] and load per particle [N] of each bin: net weight, the viscous couples
-        of its two segments and, in a fluid, drag and the rest of the added-mass force."""
+        of its two segments, its shares of the point loads and, in a fluid, drag and the rest of the
+        added-mass force."""
         for k in range(self.n_bins):
             self.bin_moment[k] = moment
             force = self.weight  # per particle, plus the viscous couples of the two adjacent segments:
@@ -684,7 +690,36 @@ class MpmSolver:
                     rate = 0.5 * (self.seg_rate[k - 1] + self.seg_rate[k])
                 tk = ti.Vector([self.bin_n[k][1], -self.bin_n[k][0]])
                 force += self.p_added_mass * rate * (-self.bin_u[k].dot(tk) * self.bin_n[k] - vn * tk)
+            if ti.static(self.n_loads > 0):
+                force += self.point_loads(k) / self.per_bin
             self.bin_f[k] = force
+
+    @ti.func
+    def point_loads(self, k):
+        """Bin k's shares [N] of the point loads: each acts at the point between the centres of its two
+        bins (the clamp for -1) and is shared linearly by them; a follower's rest direction turns with
+        the chord between them."""
+        total = ti.Vector([0.0, 0.0])
+        for j in range(self.n_loads):
+            ab = self.load_bins[j]
+            if k == ab[0] or k == ab[1]:
+                d = self.load_dir[j]
+                if self.load_follow[j] != 0:
+                    lo = ti.Vector([0.0, 0.0])
+                    if ab[0] >= 0:
+                        lo = self.bin_c[ab[0]]
+                    t = (self.bin_c[ab[1]] - lo).normalized()
+                    d = ti.Vector([t[0] * d[0] - t[1] * d[1], t[1] * d[0] + t[0] * d[1]])
+                share = ti.select(k == ab[0], self.load_w[j][0], self.load_w[j][1])
+                total += share * self.load_mag[j] * d
+        return total
+
+    @ti.func
+    def set_loads(self, loads: ti.template(), s):
+        """The point loads' magnitudes [N] of the next step: row s of `loads`."""
+        if ti.static(self.n_loads > 0):
+            for j in range(self.n_loads):
+                self.load_mag[j] = loads[s, j]
 
     @ti.func
     def step(self, moment):
@@ -700,16 +735,21 @@ class MpmSolver:
         self.bins(moment)
 
     @ti.kernel
-    def step_once(self, moment: float):
-        """One step at actuator couple `moment` [N*m] (one parallel launch)."""
+    def step_once(self, moment: float, loads: ti.types.ndarray()):
+        """One step at actuator couple `moment` [N*m] (one parallel launch); loads[0, j]: point load j's
+        magnitude [N] for the next step."""
+        self.set_loads(loads, 0)
         self.step(moment)
 
     @ti.kernel
-    def step_block(self, moments: ti.types.ndarray(), n: int, theta0: float, slope: float) -> float:
+    def step_block(self, moments: ti.types.ndarray(), loads: ti.types.ndarray(), n: int, theta0: float,
+                   slope: float) -> float:
         """n steps in one launch, on one thread; step s's actuator moment is moments[s] (exact in t at
-        the block's start angle theta0) plus slope [N*m/rad] times the tip angle's change since."""
+        the block's start angle theta0) plus slope [N*m/rad] times the tip angle's change since, and
+        loads[s, j] point load j's magnitude [N] for the step after it."""
         ti.loop_config(serialize=True)
         for s in range(n):
+            self.set_loads(loads, s)
             self.step(moments[s] + slope * (self.theta[None] - theta0))
         return self.theta[None]
 

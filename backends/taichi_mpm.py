@@ -9,7 +9,8 @@ outer layers, a couple with no net axial force. Bending viscosity, drag, added m
 act through a centreline recovered every step from the particles (bins by rest x). The clamp holds
 the grid so that the velocity vanishes for x <= 0. A particle whose surface touches a box obstacle is a
 Coulomb point contact, its impulse spread to the grid by its own weights (projected Gauss-Seidel); the
-impulses are the contact force. A rounded tip is a cap of particles.
+impulses are the contact force. A rounded tip is a cap of particles. A point load is shared linearly by
+the two bins whose centres bracket its arclength.
 
 This module is the adapter (settings, geometry, material and particle data in NumPy, the protocol);
 the Taichi fields and kernels are `_taichi_solver.MpmSolver`, imported by build() alone.
@@ -63,6 +64,7 @@ class TaichiMpm(Backend):
     models_drag = models_added_mass = models_buoyancy = True
     models_obstacles = models_friction = reports_contact_force = True
     models_square_tip = True  # finger.tip: the block's own end face, or a cap of particles (rounded)
+    models_point_loads = True  # [[loads]] on the two bins around the arclength, the magnitude set every step
     why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 30 s a case at the defaults)
     settings_schema = {
@@ -242,7 +244,8 @@ class TaichiMpm(Backend):
                     p_mass=self.p_mass, p_vol=self.p_vol, p_weight=self.p_weight, fluid=self.fluid,
                     p_added_mass=self.p_added_mass, drag_k=self.drag_k, ds=self.ds, sweeps=SWEEPS,
                     serial=self.serial, gpu=self.arch == "cuda", mls=st["gradient"] == "mls",
-                    lattice=st["deformation"] == "lattice", by_particle=st["contact"] == "particles")
+                    lattice=st["deformation"] == "lattice", by_particle=st["contact"] == "particles",
+                    n_loads=len(self.scenario.loads))
 
     def _lattice(self) -> None:
         """Rest positions [m] and lattice neighbours of every particle. The block is n_px x n_pz particles
@@ -291,6 +294,39 @@ class TaichiMpm(Backend):
         for k, b in enumerate(physics.in_plane_boxes(self.scenario)):
             boxes[k] = b.x_lo, b.x_hi, b.z_lo, b.z_hi, b.friction
         solver.boxes.from_numpy(self._real(boxes))
+        self._init_point_loads()
+
+    def _init_point_loads(self) -> None:
+        """[[loads]]: each acts at the point of the centreline through the bin centres (and the clamp, s = 0)
+        at its rest arclength, linearly shared by the two points around it (beyond the last centre, by
+        the last two, extrapolated: the resultant's rest arm is the arclength); magnitude Ramps."""
+        loads = self.scenario.loads
+        self.load_ramps = [actuation.Ramp(ld.force) for ld in loads]
+        slots = max(len(loads), 1)
+        bins, w = np.zeros((slots, 2), np.int32), np.zeros((slots, 2))
+        dirs, follow = np.zeros((slots, 2)), np.zeros(slots, np.int32)
+        for j, ld in enumerate(loads):
+            u = ld.arclength / self.ds - 0.5  # in bin spacings from the first bin's centre
+            if u < 0:  # between the clamp and the first centre, half a bin apart
+                bins[j], share = (-1, 0), 1 + 2 * u
+            else:
+                a = min(int(u), self.n_bins - 2)
+                bins[j], share = (a, a + 1), u - a
+            w[j] = 1 - share, share
+            dirs[j] = ld.direction[0], ld.direction[2]
+            follow[j] = ld.kind == "follower"
+        self.solver.load_bins.from_numpy(bins)
+        self.solver.load_w.from_numpy(self._real(w))
+        self.solver.load_dir.from_numpy(self._real(dirs))
+        self.solver.load_follow.from_numpy(follow)
+
+    def _load_row(self, t: float) -> list[float]:
+        """The point loads' magnitudes [N] at time t [s] (one slot when there are none)."""
+        return [ramp(t) for ramp in self.load_ramps] or [0.0]
+
+    def _load_rows(self, steps: int) -> np.ndarray:
+        """Zeros (steps, point loads or 1) for the kernels' per-step load magnitudes [N]."""
+        return self._real(np.zeros((steps, max(len(self.load_ramps), 1))))
 
     def _real(self, arr) -> np.ndarray:
         """`arr` in the fields' float type (no precision warnings from Taichi)."""
@@ -299,6 +335,7 @@ class TaichiMpm(Backend):
     def _reset_state(self) -> None:
         """Particles at rest, straight; bins, bbox and the first tip angle computed."""
         self.solver.x.from_numpy(self._real(self.rest))
+        self.solver.load_mag.from_numpy(self._real(self._load_row(0.0)))  # reset's bins load step 0
         self.solver.reset()
         self.t_step, self.steps, self.theta_now = 0, 0, 0.0
         self.force = np.zeros(3)  # [N] mean force on the boxes over the last advance() interval
@@ -337,6 +374,9 @@ class TaichiMpm(Backend):
                                f"{SWEEPS} Gauss-Seidel sweeps a step, warm started" if st["contact"] == "particles"
                                else "contact: nodes inside a box held (Coulomb)")
                               + "; force: the impulses, averaged over each advance() interval")
+        if self.scenario.loads:
+            self.notes.append(f"{len(self.scenario.loads)} point load(s): shared linearly by the two bin centres around "
+                              "each arclength, magnitude set every step; a follower's direction turns with their chord")
         if self.n_particles > self.n_lattice:
             self.notes.append(f"rounded tip: {self.n_particles - self.n_lattice} cap particles beyond x = L "
                               "(inertia, no weight or fluid load: the reference's rod ends at L)")
@@ -349,9 +389,9 @@ class TaichiMpm(Backend):
         self.solver.x.from_numpy(self._real(self.rest))
         self.solver.reset()
         if self.serial:
-            self.solver.step_block(self._real(np.zeros(BLOCK)), 1, 0.0, 0.0)
+            self.solver.step_block(self._real(np.zeros(BLOCK)), self._load_rows(BLOCK), 1, 0.0, 0.0)
         else:
-            self.solver.step_once(0.0)
+            self.solver.step_once(0.0, self._load_rows(1))
         ti.sync()
 
     # ------------------------------------------------------------------ protocol
@@ -371,22 +411,29 @@ class TaichiMpm(Backend):
         if self.n_boxes:
             self.solver.box_impulse.from_numpy(self._real(np.zeros(2)))
         t0, clock, spent = time.perf_counter(), time.perf_counter, 0.0
+        # the bins of step n load step n + 1: the point loads of time (n + 1) dt (the actuator model and
+        # the load schedules are adapter time)
+        row, loads = self._load_row, self._load_rows(BLOCK if self.serial else 1)
         if self.serial:
             moments = np.zeros(BLOCK, dtype=np.float64 if self.precision == "f64" else np.float32)
             for first in range(self.t_step, target, BLOCK):
                 n = min(BLOCK, target - first)
-                for k in range(n):  # the actuator model is adapter time
+                for k in range(n):
                     moments[k] = moment((first + k) * dt, theta)
+                    if self.load_ramps:
+                        loads[k] = row((first + k + 1) * dt)
                 slope = (moment(first * dt, theta + 1e-6) - moments[0]) / 1e-6
                 t1 = clock()
-                theta = self.solver.step_block(moments, n, theta, slope)
+                theta = self.solver.step_block(moments, loads, n, theta, slope)
                 spent += clock() - t1
         else:
             step, tip = self.solver.step_once, self.solver.theta
             for n in range(self.t_step, target):
                 couple = moment(n * dt, theta)
+                if self.load_ramps:
+                    loads[0] = row((n + 1) * dt)
                 t1 = clock()
-                step(couple)
+                step(couple, loads)
                 theta = tip[None]  # the actuator sees this step's own tip angle (reading it syncs the kernels)
                 spent += clock() - t1
         self.step_wall_s += time.perf_counter() - t0

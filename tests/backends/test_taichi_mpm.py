@@ -218,6 +218,30 @@ def test_serial_blocks_follow_the_per_step_launches():
     assert np.abs(tips["serial"] - tips["parallel"]).max() < 2e-3 * np.abs(tips["parallel"]).max()
 
 
+def test_point_loads_act_at_their_arclength():
+    """[[loads]] shared by the bins around each arclength: at rest, straight, gravity off, the bins'
+    loads have the x resultant of the one load along x and the first moments sum_k f_k x_k of all
+    three about the clamp (a load between the clamp and the first bin centre gives the clamp its
+    share, at zero arm); after stepping to t the next step's magnitude is the schedule's at t."""
+    L, at = 0.05, (0.0005, 0.0237, 0.05)  # [m] by the clamp, between two bin centres, at the tip
+    loads = [{"arclength": at[0], "force": 1.0, "direction": [0, 0, -1]},
+             {"arclength": at[1], "force": {"times": [0, 0.02], "values": [2.0, 0.0]}, "direction": [1, 0, 0]},
+             {"arclength": at[2], "force": 3.0, "direction": [0, 0, -1], "kind": "follower"}]
+    sc = spec.from_dict({"id": "t-v1", "finger": {"length": L, "thickness": 0.01, "damping_ratio": 0.5},
+                         "actuator": {"model": "constant_moment", "moment": 0.0}, "environment": {"gravity": [0, 0, 0]},
+                         "simulation": {"duration": 0.02, "output_interval": 0.01}, "loads": loads})
+    with Session(sc, "taichi_mpm", {"cells_per_thickness": 2}) as run:
+        b = run.backend
+        f = b.solver.bin_f.to_numpy().astype(np.float64) * (b.n_lattice / b.n_bins)  # [N] per bin
+        x = b.solver.bin_c.to_numpy()[:, 0].astype(np.float64)
+        assert f[:, 0].sum() == pytest.approx(2.0, rel=1e-5)
+        assert f[:, 0] @ x == pytest.approx(2.0 * at[1], rel=1e-5)
+        assert f[:, 1] @ x == pytest.approx(-(1.0 * at[0] + 3.0 * at[2]), rel=1e-5)
+        assert -4.0 < f[:, 1].sum() < -3.0
+        run.step_to(0.01, observe=False)
+        assert b.solver.load_mag.to_numpy()[1] == pytest.approx(1.0, rel=1e-5)
+
+
 def test_a_second_precision_releases_the_first_model_with_a_clear_error():
     """Taichi holds one precision per process: building an f64 model after an f32 one re-initialises it,
     and the first model then refuses to step (instead of reading freed fields)."""
