@@ -89,7 +89,9 @@ def test_backends_that_cannot_apply_point_loads_say_unsupported():
             assert "point loads" in reason
 
 
-@pytest.mark.parametrize("backend, tol", [("mujoco_chain", 0.01), ("pymunk", 0.005), ("pybullet_chain", 0.005), ("pyelastica", 0.005), ("mujoco_rod", 0.02), ("exudyn_beam", 0.005)])
+# taichi_mpm at its defaults (dx = h / 4) measured +0.23 % dead, -0.29 % follower (+2.2 %, +2.9 % at dx = h / 2)
+@pytest.mark.parametrize("backend, tol", [("mujoco_chain", 0.01), ("pymunk", 0.005), ("pybullet_chain", 0.005), ("pyelastica", 0.005), ("mujoco_rod", 0.02), ("exudyn_beam", 0.005),
+                                          ("taichi_mpm", 0.005)])
 @pytest.mark.parametrize("kind", ["dead", "follower"])
 def test_engines_apply_point_loads(backend, tol, kind):
     sc = loaded(3, kind=kind, arclength=0.07)
