@@ -339,9 +339,11 @@ class PybulletChain(RodEngine):
             linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=list(range(n)),
             linkJointTypes=[p.JOINT_REVOLUTE] * n, linkJointAxis=[[0, 1, 0]] * n, physicsClientId=cid)
         for j in range(-1, n):
+            # maxJointVelocity in its own call: pybullet 3.2.7 applies the other settings of a link's call
+            # that sets it to the base instead (the links kept Bullet's friction 0.5, mu / 2 with every box)
             p.changeDynamics(body, j, lateralFriction=1.0, restitution=0.0, rollingFriction=0.0, spinningFriction=0.0,
-                             linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                             maxJointVelocity=MAX_JOINT_VELOCITY, physicsClientId=cid)
+                             linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=cid)
+            p.changeDynamics(body, j, maxJointVelocity=MAX_JOINT_VELOCITY, physicsClientId=cid)
         for j in range(n):
             # Bullet would take the capsule's inertia; the strip's is m (l^2 + h^2) / 12 about y
             m, i_y = self.mass[j], self.link_inertia[j]

@@ -49,6 +49,19 @@ def history(name, sc, **settings):
     return np.array([f["tip_angle_rad"] for f in trace.frames[1:]]), observed(trace.final)
 
 
+def test_chain_links_have_friction_one_so_that_bullets_product_is_the_boxes_mu():
+    # pybullet 3.2.7: a changeDynamics call on a link that also sets maxJointVelocity applies its other
+    # settings (lateralFriction among them) to the base; the links then kept Bullet's 0.5 (issue 29)
+    sc = scenario(BOX_UNDER_TIP.format(mu=0.3), M=1.0, T=0.1)
+    with Session(sc, "pybullet_chain", {"links": 6, "dt": 1e-3}) as session:
+        b = session.backend
+        links = [b.p.getDynamicsInfo(b.body, j, physicsClientId=b.cid) for j in range(-1, 6)]
+        box = b.p.getDynamicsInfo(b.boxes[0], -1, physicsClientId=b.cid)
+    assert [info[1] for info in links] == [1.0] * 7  # lateral friction
+    assert [info[5] for info in links] == [0.0] * 7  # restitution
+    assert box[1] == pytest.approx(0.3)
+
+
 def test_chain_mass_matrix_matches_bullet():
     sc = scenario()
     with Session(sc, "pybullet_chain", {"links": 6, "dt": 1e-3}) as session:
@@ -92,13 +105,13 @@ def test_chain_propped_cantilever_force_with_friction(mu, dt):
     # rest curvature M / EI on a clamped beam whose tip rests on a box: prop force 3 M / (2 L)
     sc = scenario(BOX_UNDER_TIP.format(mu=mu), M=1.0, T=0.5)
     _, obs = history("pybullet_chain", sc, links=10, dt=dt)
-    expected = 1.5 * 1e-3 / sc.finger.length
-    assert obs.contact_force_n[2] == pytest.approx(-expected, rel=0.02)
-    # bending shortens the beam's span, so the stuck tip drags the box toward the clamp (-x),
-    # inside the friction cone; without friction there is no tangential force
-    assert abs(obs.contact_force_n[0]) <= max(mu, 1e-3) * expected * 1.01
-    if mu > 0:
-        assert obs.contact_force_n[0] < -0.05 * expected
+    # bending shortens the beam's span and turns the tip, so the tip slides toward the clamp: the
+    # friction mu N on the finger points along +x at h / 2 under the centreline, a couple h mu N / 2
+    # against M: N = 3 M / (2 L) / (1 + 3 mu h / (4 L)) (pymunk's chain reads the same within 0.2 %)
+    length, h = sc.finger.length, sc.finger.thickness
+    expected = 1.5 * 1e-3 / length / (1 + 0.75 * mu * h / length)
+    assert obs.contact_force_n[2] == pytest.approx(-expected, rel=0.01)
+    assert obs.contact_force_n[0] / obs.contact_force_n[2] == pytest.approx(mu, abs=1e-3)  # on the cone
 
 
 def test_chain_buoyant_sag_small_deflection():
@@ -262,4 +275,7 @@ def test_chain_knife_edge_prop_with_friction_within_3_percent():
     _, obs = history("pybullet_chain", sc, links=20)
     expected = 1.5 * 1e-3 / (length - 0.002)
     assert -obs.contact_force_n[2] == pytest.approx(expected, rel=0.03)
-    assert abs(obs.contact_force_n[0]) <= 0.3 * 1.01 * abs(obs.contact_force_n[2])
+    # the face slides over the edge at mu along the finger's normal there, which the bend tilts by less
+    # than the tip angle (as pymunk's test_knife_edge_prop_carries_the_reaction_less_the_friction_couple)
+    tilt = abs(obs.tip_angle_rad)
+    assert abs(obs.contact_force_n[0] / obs.contact_force_n[2] - 0.3) <= tilt + 1e-3
