@@ -17,8 +17,12 @@ joint torque computed here each step (TORQUE_CONTROL, the default velocity motor
   (explicit), and the added mass of normal motion as the force -m_a a_n with a_n the predicted
   normal acceleration (the previous step's would be unstable: m_a is 2.1 mu in water).
 
-Contact is Bullet's: capsules of radius thickness / 2 against fixed boxes; the force of the
-finger on the boxes is the sum of the normal and friction forces of getContactPoints.
+Contact: capsules of radius thickness / 2 against fixed boxes, detected by Bullet. The implicit step
+holds the previous step's contact points (`_held_contacts`). Frictionless, Bullet's contact solve
+finds the impulses and the force of the finger on the boxes is the sum of getContactPoints' normal
+forces. With friction the implicit step solves Signorini–Coulomb itself (`_coulomb`, |T| <= mu N per
+contact) and the torques carry those impulses, Bullet's solve adding only its position correction;
+the reported force is the sum of both shares (docs/backends/pybullet.md, issue 29).
 """
 from __future__ import annotations
 
@@ -74,12 +78,127 @@ def _add_boxes(p, cid, scenario, mass: float = 0.0) -> list[int]:
     return ids
 
 
-def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau, lengths, x0, contacts, links):
+def _coulomb(free, rows, response, mu, slack, fallbacks):
+    """Signorini–Coulomb impulses of the held contacts in the implicit step, exact by an active set.
+
+    free (n,): end-of-step rates without contact; rows (2m, n): each contact's normal velocity (toward
+    the finger) then its tangential velocity per joint rate; response = lhs^-1 rows^T (n, 2m); mu (m,);
+    slack (m,): the normal velocity toward the box each contact may keep without closing [m/s] (its gap / dt).
+    Each contact is off, stuck (normal and tangential velocity 0, |lambda_t| <= mu lambda_n) or sliding
+    (normal velocity 0, lambda_t = -mu lambda_n along its slip), all stuck at first; one state changes
+    per pass, the worst violation first: stuck outside the cone -> sliding against lambda_t, sliding
+    and pulling -> off, sliding the wrong way -> stuck, off and closing -> stuck. Returns the impulses
+    lambda (2m,) [N*s], normals then tangents (along t = -i n); where 4m + 8 passes do not settle,
+    projected Gauss–Seidel (400 sweeps) gives them and fallbacks[0] counts it.
+    """
+    m = mu.size
+    w = rows @ response
+    b = rows @ free
+    for a in range(m):  # held: normal velocity >= -slack
+        b[a] += slack[a]
+    state = np.ones(m, np.int64)  # 0 off, 1 stuck, 2 sliding
+    slip = np.zeros(m)  # a sliding contact's slip direction along its tangent (+1 / -1)
+    for a in range(m):
+        if mu[a] == 0.0:
+            state[a] = 2
+    scale = 0.0
+    for i in range(2 * m):
+        scale = max(scale, abs(w[i, i]))
+    lam = np.zeros(2 * m)
+    for _ in range(4 * m + 8):
+        eq = np.zeros(2 * m, np.int64)  # the rows held at zero velocity, then the unknowns' columns
+        k = 0
+        for a in range(m):
+            if state[a] != 0:
+                eq[k] = a
+                k += 1
+        for a in range(m):
+            if state[a] == 1:
+                eq[k] = m + a
+                k += 1
+        lam[:] = 0.0
+        if k > 0:
+            basis = np.zeros((2 * m, k))  # lambda = basis @ x
+            for c in range(k):
+                r = eq[c]
+                basis[r, c] = 1.0
+                if r < m and state[r] == 2:
+                    basis[m + r, c] = -slip[r] * mu[r]
+            sub = np.empty((k, 2 * m))
+            rhs = np.empty(k)
+            for c in range(k):
+                sub[c] = w[eq[c]]
+                rhs[c] = -b[eq[c]]
+            system = sub @ basis
+            if m > 1:
+                for c in range(k):
+                    system[c, c] += REGULARISE * scale
+            lam = basis @ np.linalg.solve(system, rhs)
+        u = b + w @ lam
+        worst, change, tol_f, tol_u = 0.0, -1, 1e-12 * np.abs(lam).max(), 1e-12 * (np.abs(b).max() + 1e-300)
+        for a in range(m):  # a stuck contact outside its cone (a pulling normal included): sliding, against lambda_t
+            excess = abs(lam[m + a]) - mu[a] * lam[a]
+            if state[a] == 1 and excess > max(worst, tol_f):
+                worst, change = excess, a
+        if change >= 0:
+            state[change], slip[change] = 2, -1.0 if lam[m + change] > 0 else 1.0
+            continue
+        for a in range(m):  # a sliding normal that would pull: off
+            if state[a] == 2 and -lam[a] > max(worst, tol_f):
+                worst, change = -lam[a], a
+        if change >= 0:
+            state[change] = 0
+            continue
+        for a in range(m):  # a sliding contact that would slip the other way: stuck
+            if state[a] == 2 and mu[a] > 0.0 and -slip[a] * u[m + a] > max(worst, tol_u):
+                worst, change = -slip[a] * u[m + a], a
+        if change >= 0:
+            state[change] = 1
+            continue
+        for a in range(m):  # an off contact that would close: held again
+            if state[a] == 0 and -u[a] > max(worst, tol_u):
+                worst, change = -u[a], a
+        if change >= 0:
+            state[change] = 1 if mu[change] > 0.0 else 2
+            continue
+        return lam
+    fallbacks[0] += 1
+    lam[:] = 0.0
+    for _ in range(400):
+        for i in range(2 * m):
+            new = lam[i] - (b[i] + w[i] @ lam) / w[i, i]
+            if i < m:
+                lam[i] = max(0.0, new)
+            else:
+                bound = mu[i - m] * lam[i - m]
+                lam[i] = min(max(new, -bound), bound)
+    return lam
+
+
+_coulomb_kernel = None  # `_coulomb` compiled (numba binds it into `_air_torques` when that compiles)
+
+
+def _compiled_coulomb():
+    """`_coulomb` compiled (once per process), or None without numba."""
+    global _coulomb_kernel
+    if _coulomb_kernel is None:
+        _coulomb_kernel = compiled(_coulomb)
+    return _coulomb_kernel
+
+
+def _compiled_air_torques():
+    """`_air_torques` compiled with the `_coulomb` it calls, or None without numba."""
+    return None if _compiled_coulomb() is None else compiled(_air_torques)
+
+
+def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau, lengths, x0, contacts, mu, links,
+                 fallbacks, applied):
     """`PybulletChain._torques` without fluid loads, in loop form for numba: the joint torques tau (n,)
     [N*m] written in place, from angles q, rates v, the actuator moment [N*m], the weight's lever forces
     (complex, n), the joint-space mass matrix and the implicit step's inverse. contacts (m, 3) complex:
-    the last step's held contact points, normals and friction forces on links `links` (m,), as
-    `_held_contacts` takes them (m may be 0); lengths and x0 place the joints."""
+    the last step's held contact points, normals and distances on links `links` (m,), friction coefficients mu (m,),
+    as `_held_contacts` takes them (m may be 0); lengths and x0 place the joints; fallbacks as `_coulomb`'s;
+    applied (2,) gets the force (x, z) [N] of the finger on the boxes that the torques carry (frictional contact)."""
     n = q.size
     phi = np.cumsum(q)
     load = np.empty(n)
@@ -92,7 +211,7 @@ def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau,
     m = contacts.shape[0]
     if m == 0:
         v_end = lhs_inv @ rhs
-    else:  # as _held_contacts: friction as a load, normals held by an active set
+    else:  # as _held_contacts: normals held by an active set, with friction Signorini–Coulomb (_coulomb)
         step = lengths * np.exp(-1j * phi)
         o = np.cumsum(step) - step + x0
         d = np.zeros((m, n), dtype=np.complex128)
@@ -100,11 +219,27 @@ def _air_torques(q, v, moment, weight_lever, joint_mass, lhs_inv, k, c, dt, tau,
             for i in range(links[a] + 1):
                 d[a, i] = contacts[a, 0] - o[i]
         velocity = -1j * d  # the contact point's velocity per joint rate
-        push = rhs.copy()
-        for i in range(n):
+        free = lhs_inv @ rhs
+        if mu.max() > 0.0:
+            rows = np.empty((2 * m, n))
             for a in range(m):
-                push[i] += dt * (np.conj(velocity[a, i]) * contacts[a, 2]).real
-        free = lhs_inv @ push
+                for i in range(n):
+                    rows[a, i] = (np.conj(contacts[a, 1]) * velocity[a, i]).real
+                    rows[m + a, i] = (np.conj(-1j * contacts[a, 1]) * velocity[a, i]).real
+            response = lhs_inv @ np.ascontiguousarray(rows.T)
+            slack = np.empty(m)  # a contact's gap now (Bullet's is from before the last step) over dt
+            for a in range(m):
+                slack[a] = max(contacts[a, 2].real + dt * (rows[a] @ v), 0.0) / dt
+            lam = _coulomb_kernel(free, rows, response, mu, slack, fallbacks)
+            v_end = free + response @ lam
+            contact = rows.T @ lam / dt  # the contact forces' joint torques, applied by the adapter
+            force = 0j  # of the finger on the boxes: minus (lambda_n n + lambda_t t) / dt
+            for a in range(m):
+                force -= (lam[a] - 1j * lam[m + a]) * contacts[a, 1] / dt  # t = -i n
+            applied[0], applied[1] = force.real, force.imag
+            for i in range(n):
+                tau[i] = load[i] - k * (q[i] + dt * v_end[i]) - c * v_end[i] + contact[i]
+            return
         rows = np.empty((m, n))
         for a in range(m):
             for i in range(n):
@@ -221,22 +356,13 @@ class PybulletChain(RodEngine):
     why_not = {"models_out_of_plane_gravity": "the chain is planar (x–z): it would need out-of-plane joints"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
     # free_bending on n = 100 (p90 0.041 %: 20 cases had put it at 0.016 %, and seed 2 read 0.023 %)
+    # frictional_tip p90 0.45 % tip, 2.94 % force; frictional_support 1.75 % tip, 2.54 % force (issue 29)
     validation_claims = claims(
-        tip=dict(free_bending=0.05, hydrostatics=0.1, narrow_support=3, tip_on_face=0.2),
-        force=dict(narrow_support=3, tip_on_face=0.2),
+        tip=dict(free_bending=0.05, hydrostatics=0.1, narrow_support=3, tip_on_face=0.2, frictional_tip=0.6,
+                 frictional_support=2.2),
+        force=dict(narrow_support=3, tip_on_face=0.2, frictional_tip=4, frictional_support=3.2),
         traj=dict(motion_in_fluid=(1, 1)),
     )
-    validation_unsupported = {
-        "frictional_tip": "the chain holds a frictional contact early, with a fraction of mu N: force p90 38 % on seed 1 (issue 29; friction_caveat)",
-        "frictional_support": "the chain holds a frictional edge early: force p90 20 % on seed 1 (issue 29; friction_caveat)",
-    }
-    friction_caveat = (
-        "the chain's friction is shared between Bullet's contact solve (each bounded by mu N) and the adapter's "
-        "lagged friction load in its implicit joint step, so the pair can hold up to about 2 mu N: it sticks early "
-        "(grasp_cube_friction: |T/N| = 0.09 against mu 0.5, force +53 % from 1 to 5 s, no drift) and reports half "
-        "the sliding friction (friction_slide: |T/N| = 0.150 for mu 0.3; 0.075 for mu 0.15). Bullet's cone "
-        "friction, ERP, split impulse, warm starting, 500 iterations and friction anchors leave it unchanged; "
-        "without the lagged load the grasp's tip reads -25 % (benchmarks/friction_creep.py, issue 29)")
     settings_schema = {
         "links": Integer(20, "number of elastic joints n (links of length L / n); 20 keeps the shipped "
                          "scenarios within 0.2 % in tip angle (docs/backends/pybullet.md)", ge=2, le=2000),
@@ -279,15 +405,21 @@ class PybulletChain(RodEngine):
         self.boxes = _add_boxes(self.p, self.cid, sc)
         self.joints = list(range(n))
         self.contacts = []
-        self.no_contacts, self.no_links = np.zeros((0, 3), complex), np.zeros(0, np.int64)
+        self.no_contacts, self.no_mu, self.no_links = np.zeros((0, 3), complex), np.zeros(0), np.zeros(0, np.int64)
+        self.fallbacks = np.zeros(1, np.int64)  # steps whose contact active set did not settle (_coulomb)
+        self.applied = np.zeros(2)  # force (x, z) [N] on the boxes of the contact impulses the torques carry
+        self.box_friction = {box: ob.friction for box, ob in zip(self.boxes, sc.obstacles)}  # Bullet's product with 1
         self.force_on_boxes = np.zeros(3)
         self.q, self.v = np.zeros(n), np.zeros(n)
         self.refresh_squared = self.settings["inertia_refresh"] ** 2
         self._refresh_inertia()
         self.tau = np.zeros(n)
-        self.air_kernel = None if self.fluid else compiled(_air_torques)
+        self.air_kernel = None if self.fluid else _compiled_air_torques()
         if self.air_kernel is not None:  # compile (or load from the cache) inside the timed setup
             self.air_kernel(*self._air_args(0.0), self.tau.copy(), *self._held_args())
+        self.coulomb = _compiled_coulomb() or _coulomb  # the NumPy path's frictional contact solve
+        if any(ob.friction > 0 for ob in sc.obstacles):  # compile (or load) it inside the timed setup too
+            self.coulomb(np.zeros(n), np.eye(2, n), np.eye(n, 2), np.ones(1), np.zeros(1), np.zeros(1, np.int64))
         self.fluid_kernel = compiled(_fluid_torques) if self.fluid else None
         if self.fluid_kernel is not None:
             self.fluid_kernel(*self._fluid_args(0.0), self.tau.copy())
@@ -298,6 +430,11 @@ class PybulletChain(RodEngine):
                           "J^T F of per-link forces at the link centres")
         self.note_adapter_physics("the joints' implicit spring/damper torques, weight, buoyancy, drag and added "
                                   "mass, and the implicit contact impulse in joint space, before each Bullet step")
+        if any(ob.friction > 0 for ob in sc.obstacles):
+            self.notes.append("frictional contact: the implicit step solves Signorini–Coulomb on Bullet's contact "
+                              "points (|T| <= mu N each) and the joint torques carry those impulses; Bullet's "
+                              "contact solve adds only its position correction; the force is both shares")
+        self.fallback_noted = False
 
     def _set_loads(self, sc) -> None:
         """Per-link masses, inertias, added mass, drag factor and net weight (complex x + i z) [SI]."""
@@ -378,9 +515,10 @@ class PybulletChain(RodEngine):
 
         Solves (M + M_a + dt C + dt^2 K) v_end = (M + M_a) v + dt (tau_load - K q) + G^T dt lambda
         for the end-of-step rates, with the previous step's contacts held (G v_end = 0, lambda >= 0),
-        then returns the loads with spring, damper and added mass evaluated at v_end. Bullet then
-        finds the contact forces for these torques, which match lambda for a resting contact.
-        Weight and drag (explicit, from the current velocity) are forces at the link centres.
+        then returns the loads with spring, damper and added mass evaluated at v_end. Frictionless,
+        Bullet then finds the contact forces for these torques, which match lambda for a resting
+        contact; with friction lambda also has tangential rows (Coulomb) and the torques include
+        G^T lambda / dt. Weight and drag (explicit, from the current velocity) are forces at the link centres.
         """
         q, v, dt, kin = self.q, self.v, self.step_s, self.kin
         moved = q - self.q_inertia
@@ -418,8 +556,14 @@ class PybulletChain(RodEngine):
             spin = self.lengths * v.cumsum() ** 2 * e
             centrifugal = -self.mass * -(spin.cumsum() - 0.5 * spin)
             rhs += dt * kin.link_torques(e, self.lengths * kin.beyond(centrifugal))
-        v_end = self._held_contacts(rhs, kin.frames(q)[0]) if self.contacts else self.lhs_inv @ rhs
+        contact = None
+        if self.contacts:
+            v_end, contact = self._held_contacts(rhs, kin.frames(q)[0])
+        else:
+            v_end = self.lhs_inv @ rhs
         tau = load - self.k_joint * (q + dt * v_end) - self.c_joint * v_end
+        if contact is not None:  # frictional: the contact forces are the adapter's
+            tau += contact
         if self.fluid:
             tau -= self.added @ (v_end - v) / dt
         return tau
@@ -430,11 +574,15 @@ class PybulletChain(RodEngine):
                 self.step_s)
 
     def _held_args(self) -> tuple:
-        """The arguments of `_air_torques` after tau: the link lengths, the first joint's x and the held contacts."""
+        """The arguments of `_air_torques` after tau: the link lengths, the first joint's x, the held
+        contacts and the fallback counter."""
         if not self.contacts:
-            return self.lengths, self.kin.x0, self.no_contacts, self.no_links
-        points, normals, friction, links = zip(*self.contacts)
-        return self.lengths, self.kin.x0, np.array([points, normals, friction]).T, np.array(links)
+            return self.lengths, self.kin.x0, self.no_contacts, self.no_mu, self.no_links, self.fallbacks, self.applied
+        points, normals, mu, links, gaps = zip(*self.contacts)
+        # C order, as the build's warm-up call had it: a transposed (F-order) array is another numba
+        # signature, compiled inside the stepping the first time a contact is held
+        contacts = np.ascontiguousarray(np.array([points, normals, gaps]).T)
+        return self.lengths, self.kin.x0, contacts, np.array(mu), np.array(links), self.fallbacks, self.applied
 
     def _fluid_args(self, moment: float) -> tuple:
         """The arguments of `_fluid_torques` before tau, for the current state and actuator moment [N*m]."""
@@ -458,29 +606,44 @@ class PybulletChain(RodEngine):
         m = self.added_mass
         return m * ((w * vt - convective) * n + w * vn * e), -m * vt * vn
 
-    def _held_contacts(self, rhs: np.ndarray, o: np.ndarray) -> np.ndarray:
-        """End-of-step joint rates with the last step's contact points held along their normals.
+    def _held_contacts(self, rhs: np.ndarray, o: np.ndarray):
+        """End-of-step joint rates with the last step's contact points held along their normals, and
+        None or, with friction, the joint torques of the contact forces that the adapter applies.
 
-        Friction enters as the last step's friction force (a load); normal impulses that would pull
-        are dropped one at a time (active set).
+        Frictionless, normal impulses that would pull are dropped one at a time (active set) and Bullet's
+        contact solve then finds them itself. With friction each contact also sticks or slides within
+        |lambda_t| <= mu lambda_n (`_coulomb`), and the torques carry these impulses: Bullet's solve, left
+        to find them, may take the separated solution of the coupled Signorini–Coulomb problem instead
+        (docs/backends/pybullet.md); `self.applied` gets their force on the boxes.
         """
-        points, normals, friction, links = (np.array(x) for x in zip(*self.contacts))
+        points, normals, mu, links, gaps = (np.array(x) for x in zip(*self.contacts))
         d = self.kin.lever(points, o, links)
-        free = self.lhs_inv @ (rhs + self.step_s * self.kin.generalised(d, friction))
-        rows = (np.conj(normals)[:, None] * (-1j * d)).real  # normal velocity per joint rate, (m, n)
+        free = self.lhs_inv @ rhs
+        velocity = -1j * d  # the contact point's velocity per joint rate, (m, n)
+        if mu.max() > 0:
+            rows = np.vstack([(np.conj(normals)[:, None] * velocity).real,
+                              (np.conj(-1j * normals)[:, None] * velocity).real])
+            response = self.lhs_inv @ rows.T
+            dt, m = self.step_s, mu.size
+            slack = np.maximum(gaps + dt * (rows[:m] @ self.v), 0.0) / dt  # the gap now (Bullet's is a step old) / dt
+            lam = self.coulomb(free, rows, response, mu, slack, self.fallbacks)
+            force = -np.sum((lam[:m] - 1j * lam[m:]) * normals) / dt  # t = -i n
+            self.applied[:] = force.real, force.imag
+            return free + response @ lam, rows.T @ lam / dt
+        rows = (np.conj(normals)[:, None] * velocity).real  # normal velocity per joint rate, (m, n)
         response = self.lhs_inv @ rows.T
         if len(points) == 1:  # the usual case: one tip contact
             impulse = -(rows[0] @ free) / (rows[0] @ response[:, 0])
-            return free + response[:, 0] * max(impulse, 0.0)
+            return free + response[:, 0] * max(impulse, 0.0), None
         active = np.ones(len(points), bool)
         while active.any():
             schur = rows[active] @ response[:, active]
             schur.flat[:: active.sum() + 1] += REGULARISE * np.trace(schur) / active.sum()  # redundant points
             impulse = np.linalg.solve(schur, -rows[active] @ free)
             if impulse.min() >= 0:
-                return free + response[:, active] @ impulse
+                return free + response[:, active] @ impulse, None
             active[np.flatnonzero(active)[impulse.argmin()]] = False
-        return free
+        return free, None
 
     def _read_state(self) -> None:
         states = self.p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
@@ -488,17 +651,18 @@ class PybulletChain(RodEngine):
         self.v = np.array([s[1] for s in states])
 
     def _read_contacts(self) -> None:
-        """Net force of the finger on the boxes (world) and the contacts on the links, as complex
-        (point, normal toward the finger, friction force on the finger, link index)."""
+        """Net force of the finger on the boxes (world) and the contacts on the links, as (point, normal
+        toward the finger (complex), friction coefficient, link index, distance [m], < 0 penetrating)."""
         p, cid = self.p, self.cid
-        total, contacts = np.zeros(3), []
+        total, contacts = np.array([self.applied[0], 0.0, self.applied[1]]), []  # the adapter's share, then Bullet's
+        self.applied[:] = 0.0
         for box in self.boxes:
+            mu = self.box_friction[box]
             for cp in p.getContactPoints(self.body, box, physicsClientId=cid):
                 normal, friction = np.asarray(cp[7]), cp[10] * np.asarray(cp[11]) + cp[12] * np.asarray(cp[13])
                 total -= cp[9] * normal + friction
                 if cp[3] >= 0:  # contacts on the clamped half link load the clamp only
-                    contacts.append((cp[5][0] + 1j * cp[5][2], normal[0] + 1j * normal[2],
-                                     friction[0] + 1j * friction[2], cp[3]))
+                    contacts.append((cp[5][0] + 1j * cp[5][2], normal[0] + 1j * normal[2], mu, cp[3], cp[8]))
         self.force_on_boxes, self.contacts = total, contacts
 
     def advance(self, t_s: float) -> None:
@@ -519,6 +683,10 @@ class PybulletChain(RodEngine):
         self.engine.s += spent
         if not np.all(np.isfinite(self.q)):
             raise RuntimeError(f"chain diverged at t = {self.steps * dt:g} s")
+        if self.fallbacks[0] and not self.fallback_noted:
+            self.fallback_noted = True
+            self.notes.append("frictional contact: the active set did not settle on some steps; projected "
+                              "Gauss–Seidel gave those impulses (counted in the backend's fallbacks)")
 
     def _point_loads_of(self, sc) -> list:
         """Per [[loads]] force: its link, its distance along the link from the joint [m], schedule,

@@ -114,6 +114,25 @@ def test_chain_propped_cantilever_force_with_friction(mu, dt):
     assert obs.contact_force_n[0] / obs.contact_force_n[2] == pytest.approx(mu, abs=1e-3)  # on the cone
 
 
+def test_chain_frictional_contact_numpy_path_moves_like_the_kernel(monkeypatch):
+    # the held frictional contact (_coulomb) in the compiled torques and in _held_contacts; test_kernels
+    # covers the frictionless box only
+    import importlib
+
+    if importlib.util.find_spec("numba") is None:
+        pytest.skip("numba not installed")
+    import trhbench.backends.pybullet as module
+
+    sc = scenario(BOX_UNDER_TIP.format(mu=0.5), M=1.0, T=0.2, dt_out=0.1)
+    compiled = simulate(sc, "pybullet_chain", {"links": 10}).final
+    monkeypatch.setattr(module, "compiled", lambda function: None)
+    monkeypatch.setattr(module, "_coulomb_kernel", None)
+    numpy_path = simulate(sc, "pybullet_chain", {"links": 10}).final
+    assert numpy_path["tip_angle_rad"] == pytest.approx(compiled["tip_angle_rad"], rel=1e-9)
+    assert np.allclose(numpy_path["contact_force_n"], compiled["contact_force_n"], rtol=1e-7, atol=1e-12)
+    assert compiled["contact_force_n"][0] / compiled["contact_force_n"][2] == pytest.approx(0.5, abs=1e-3)
+
+
 def test_chain_buoyant_sag_small_deflection():
     sc = scenario(E=30.0, M=0.0, g="[0, 0, -9.81]", medium="fresh_water", T=0.6)
     _, obs = history("pybullet_chain", sc, links=10, dt=1e-3)
