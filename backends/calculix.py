@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.base import Backend, Observation, Unsupported, claims
 from trhbench.backends.contract_cases import knife
 from trhbench.backends.fem import mesh_settings, mesh_shape
 from trhbench.interop import abaqus, ccx
@@ -34,6 +34,19 @@ class CalculixSolid(Backend):
     models_point_loads = True  # dead [[loads]] as *CLOAD on the cross-sections around the arclength; followers refused
     why_not = {"models_contact_thickness": "the solid's own surface is its contact surface"}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 20 s a case at the defaults)
+    # claims on the 90th percentile, measured on seed 1 (5 cases a family) at the defaults, with 25 % margin
+    # rounded up: the solid at nu > 0 is stiffer than the beam (median 3.8 %: docs/backends/calculix.md)
+    validation_claims = claims(tip=dict(free_bending=7, hydrostatics=7))
+    validation_unsupported = {
+        "motion_in_fluid": "quasi-static: no inertia, drag or added mass (traj RMS 11 % median on seed 1); only the settled state compares",
+        "narrow_support": "ccx misses the edge in 1 of 5 seed-1 cases (F = 0, tip +195 %) and over-reads another (+32 %): "
+                          "docs/backends/calculix.md, contact families",
+        "frictional_support": "on 2 of 5 seed-1 edges F reads +36 % and +98 % (tip -15 %): docs/backends/calculix.md, contact families",
+        "tip_on_face": "ccx finds no contact in 2 of 5 seed-1 cases (F = 0, the finger ends past the face at its free angle, "
+                       "tip +36 %), also at 5 % increments: docs/backends/calculix.md, contact families",
+        "frictional_tip": "ccx finds no contact in 1 of 5 seed-1 cases (F = 0, tip +40 %); the others read F -6 % to -11 %: "
+                          "docs/backends/calculix.md, contact families",
+    }
     reports_contact_force = True
     settings_schema = {
         "element": Choice("C3D8I", "hex element: C3D8I (incompatible modes) or C3D20R", abaqus.ELEMENTS),

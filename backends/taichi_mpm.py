@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation, Unsupported
+from trhbench.backends.base import Backend, Observation, Unsupported, claims
 from trhbench.backends.contract_cases import arc_tip_moment, knife, sink_moment
 from trhbench.physics import actuation
 from trhbench.reference import model
@@ -67,6 +67,13 @@ class TaichiMpm(Backend):
     models_point_loads = True  # [[loads]] on the two bins around the arclength, the magnitude set every step
     why_not = {"models_out_of_plane_gravity": "the model is the finger's 2-D side section (x–z)"}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 30 s a case at the defaults)
+    # bench validate claims on the 90th percentile, measured on seed 1 (5 cases a family) at the defaults, with
+    # 25 % margin rounded up; one case a family (the fluid's two) ends not settled and is not scored
+    validation_claims = claims(
+        tip=dict(free_bending=0.5, hydrostatics=0.7, narrow_support=5, frictional_support=5, tip_on_face=2, frictional_tip=3),
+        force=dict(narrow_support=3, frictional_support=2, tip_on_face=2, frictional_tip=5),
+        traj=dict(motion_in_fluid=(0.7, 2)),
+    )
     settings_schema = {
         "cells_per_thickness": Integer(4, "grid cells across the finger thickness (dx = h / n)", ge=2, le=64),
         "particles_per_cell": Integer(3, "particles per cell along each axis", ge=1, le=4),
