@@ -248,7 +248,7 @@ class MujocoRod(_Mujoco):
                                  "first mode's damping ratio the spec's (1: MuJoCo's raw mapping)", units.NONE, gt=0),
         # 1e4: a held grasp keeps |T/N| = mu and drifts 0.03 %/s (1: it creeps to the frictionless
         # state, +75 % force after 5 s; 1e3: 0.3 %/s), at no cost in wall time (benchmarks/friction_creep.py)
-        "impratio": Quantity(1e4, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
+        "impratio": Quantity(1e5, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
                              "harder friction, less slip of a held contact)", units.NONE, ge=1, le=1e6),
     }
     quick_settings = {"n_elements": 8, "dt": 4e-3}
@@ -491,13 +491,20 @@ class MujocoChain(_Mujoco):
         "n_links": Integer(10, "hinge joints (links) along the finger", ge=2, le=2000),
         "dt": Quantity(1e-3, "time step", units.TIME, gt=0),
         "solver": Choice("Newton", "constraint solver", SOLVERS),
-        "integrator": Choice("implicitfast", "integrator (joint damping is implicit in both)",
-                             ("implicitfast", "implicit")),
-        "cone": Choice("pyramidal", "friction cone (MuJoCo's opt.cone)", ("pyramidal", "elliptic")),
+        # discrete: the contact solve and the implicit damping share one metric (M + hD); under
+        # implicitfast the contacts are solved in M, 12x the tip's real tangential mobility, and the
+        # tip held far beyond Coulomb (frictional_tip force median +100 %, docs/backends/mujoco.md)
+        "integrator": Choice("discrete", "integrator (joint damping implicit in all; discrete solves the "
+                             "contacts in the same damped metric, the others in M alone)",
+                             ("discrete", "implicitfast", "implicit")),
+        # elliptic: the pyramid's soft edges slide at |T/N| 0.156-0.178 for mu 0.3 (0.22 under discrete)
+        "cone": Choice("elliptic", "friction cone (MuJoCo's opt.cone)", ("pyramidal", "elliptic")),
         "noslip_iterations": Integer(0, "MuJoCo's no-slip post-solve iterations (removes the soft "
                                      "contacts' slip: held friction creeps without it)", ge=0, le=10000),
-        "impratio": Quantity(1.0, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
-                             "harder friction, less slip of a held contact; elliptic cone only)", units.NONE, ge=1, le=1e4),
+        # 1e5 (under discrete): a held grasp keeps its force flat (1: +69 % after 5 s; 100: +0.4 %/s); a held
+        # edge's tangential force creeps 1 %/s at 1e4 (2 of 20 frictional_support cases not settled), 0.1 %/s at 1e5
+        "impratio": Quantity(1e5, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
+                             "harder friction, less slip of a held contact; elliptic cone only)", units.NONE, ge=1, le=1e6),
     }
     quick_settings = {"n_links": 6}
     contract = {
@@ -505,28 +512,27 @@ class MujocoChain(_Mujoco):
                      tip=1e-3, tip_position=0.02, curvature=0.01)],
         "propped": [dict(settings={"n_links": 10}, scenario=dict(moment="1 mN*m", box=BOX_13, duration=2.0, interval=0.01),
                          force=0.02, tangential=6e-8)],
-        # measured +0.1 % over R at the edge's far end (the finger rests there), |F_x| / |F_z| 0.013
+        # measured -1.5 % under R at the edge's far end (the finger rests there), |F_x| / |F_z| 0.31: the face
+        # slid at mu during the ramp and holds it (implicitfast, pyramidal: +0.1 %, 0.013, the friction crept away)
         "propped_friction": [dict(settings={"n_links": 10}, force=0.03, scenario=knife(duration=1.0))],
         "unshipped": dict(quick=True),
     }
     # point loads: mj_applyFT at the force's point on its link, every step
     why_not = {"models_out_of_plane_gravity": "the chain's hinges turn about y only"}
-    # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
+    # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
+    # the frictional families since issue 29's fix (discrete, elliptic, impratio 1e5): frictional_tip p90
+    # tip 0.374 / force 3.66 %, frictional_support 1.52 / 3.93 %, all 40 settled (implicitfast, elliptic, 1e4:
+    # frictional_tip force median +100 %; the old defaults: p90 46 % and 28 %, half of them not settled)
     validation_claims = claims(
-        tip=dict(free_bending=0.1, hydrostatics=0.5, narrow_support=5, tip_on_face=2),
-        force=dict(narrow_support=3, tip_on_face=3),
+        tip=dict(free_bending=0.1, hydrostatics=0.5, narrow_support=5, tip_on_face=2, frictional_tip=0.5,
+                 frictional_support=2),
+        force=dict(narrow_support=3, tip_on_face=3, frictional_tip=5, frictional_support=5),
         traj=dict(motion_in_fluid=(0.5, 0.5)),
     )
     friction_caveat = (
-        "with the pyramidal cone MuJoCo's soft friction slides at well below mu N (friction_slide: |T/N| = 0.178 "
-        "for mu 0.3) and a held grasp creeps to the frictionless state (grasp_cube_friction: +55 % at 1 s, +86 % "
-        "at 5 s). The elliptic cone with impratio 1e4 slides at mu (0.300) and holds without drift, but the "
-        "chain's tip then holds far beyond the reference on the frictional_tip family (force median +100 %, "
-        "seed 1), so the defaults stay; mujoco_rod takes impratio 1e4 (benchmarks/friction_creep.py, issue 29)")
-    validation_unsupported = {
-        "frictional_tip": "held Coulomb friction creeps toward the frictionless state (soft contacts): force p90 46 % on seed 1; the elliptic cone with 20 no-slip iterations stops it on edges but holds the tip beyond the reference, +121 % median, and with impratio 1e4 +100 % median (issue 29)",
-        "frictional_support": "the pyramidal cone chatters on a frictional edge (10 of 20 not settled on seed 1), the settled ones creep: force p90 28 % (issue 29)",
-    }
+        "MuJoCo's friction is a soft constraint: a held tangential force creeps at about 0.1 %/s of itself "
+        "at impratio 1e5 (1 %/s at 1e4, measured on frictional_support_1_5), so holds much longer than the "
+        "scenarios' seconds drift (docs/backends/mujoco.md, issue 29)")
 
     def xml(self) -> str:
         sc, s, f = self.scenario, self.settings, self.scenario.finger
@@ -610,6 +616,15 @@ class MujocoChain(_Mujoco):
         self.stable_timestep()
         self.bodies = np.array([self.mj.mj_name2id(m, self.mj.mjtObj.mjOBJ_BODY, f"link{i}") for i in range(n)])
         self.gravity = np.asarray(m.opt.gravity).copy()
+        self.spring = None
+        if self.settings["integrator"] == "discrete":
+            # the joint springs stay explicit, applied in load() as under implicitfast: discrete would put
+            # h^2 K into the metric (implicit springs, numerical damping of the free motion); this way the
+            # contact-free step is the one implicitfast takes (fold_inflation to 1e-14 deg); bare_step freezes
+            # the last spring torque with the other loads (a timing loop: the same engine work per step)
+            self.spring = float(m.jnt_stiffness[0])
+            assert np.all(m.jnt_stiffness == self.spring), "the chain's joints share one stiffness EI/l"
+            m.jnt_stiffness[:] = 0.0
         self.views(n)
         self.point_loads = self.point_loads_of()
         if self.fluid:
@@ -623,7 +638,11 @@ class MujocoChain(_Mujoco):
 
     def load(self, t: float) -> None:
         self.theta = theta = math.fsum(self.qpos.tolist())
-        self.qfrc.fill(self.act.moment(t, theta))
+        if self.spring is None:
+            self.qfrc.fill(self.act.moment(t, theta))
+        else:  # the joint springs, explicit (setup)
+            np.multiply(self.qpos, -self.spring, out=self.qfrc)
+            self.qfrc += self.act.moment(t, theta)
         if self.fluid:
             self.fluid_loads()
         for body, arm, ramp, (dx, dz), follower in self.point_loads:

@@ -28,7 +28,7 @@ def test_a_point_load_ramping_to_the_end_leaves_the_last_frame_as_the_final_wind
     assert registry._last_change(spec.load("friction_slide")) == pytest.approx(1.5)  # the load's ramp, not the moment's 0.3 s
 
 
-@pytest.mark.parametrize("backend", ["pymunk", "mujoco_rod", "pybullet_chain"])
+@pytest.mark.parametrize("backend", ["pymunk", "mujoco_rod", "pybullet_chain", "mujoco_chain"])
 def test_engines_slide_at_mu(backend):
     sc = spec.load("friction_slide")
     m = scored(sc, simulate(sc, backend))
@@ -37,11 +37,13 @@ def test_engines_slide_at_mu(backend):
     assert abs(m["friction_ratio_error_pct"]) < 2
 
 
-def test_pybullet_chains_grasp_slides_back_and_holds_at_the_reference_force():
-    # the reference's tip slides back while the pressure rises and holds at |T/N| = mu = 0.5; the chain's
-    # lagged friction once held it early (+53 %, |T/N| = 0.09; results/friction_creep.md, issue 29)
+@pytest.mark.parametrize("backend", ["pybullet_chain", "mujoco_chain"])
+def test_chains_grasp_slides_back_and_holds_at_the_reference_force(backend):
+    # the reference's tip slides back while the pressure rises and holds at |T/N| = mu = 0.5; pybullet's
+    # lagged friction once held it early (+53 %, |T/N| = 0.09), MuJoCo's contact solve in M (implicitfast)
+    # held it at +26 % (results/friction_creep.md, docs/backends/mujoco.md, issue 29)
     sc = spec.load("grasp_cube_friction")
-    m = scored(sc, simulate(sc, "pybullet_chain"))
+    m = scored(sc, simulate(sc, backend))
     assert abs(m["contact_force_error_pct"]) < 5
     assert m["contact_friction_ratio"] == pytest.approx(0.5, rel=0.01)
 
