@@ -42,6 +42,44 @@ class Observation:
     contact_force_n: np.ndarray | None = None
     curvature_s_m: np.ndarray | None = None
     curvature_1pm: np.ndarray | None = None
+    fingers: list | None = None  # FingerState per finger of Scenario.all_fingers: only with [[fingers]] or [[bodies]]
+    bodies: list | None = None  # BodyState per [[bodies]]: only with [[fingers]] or [[bodies]]
+
+
+@dataclass
+class FingerState:
+    """One finger of a scenario with [[fingers]] or [[bodies]] (issue 30), world frame.
+
+    s_m, x_m, z_m : ndarray, shape (n,) — rest arclength and centreline in the x–z plane [m]
+    tip_angle_rad : float or None — from the finger's own direction to its tip tangent, positive
+        toward its curl (metrics otherwise derive nothing for it)
+    normal_force_n, tangential_force_n : ndarray, shape (3,), or None — net force of this finger on
+        the free bodies, split at each contact point into its part along the contact normal and its
+        friction part, each summed over the contacts [N], mean over the last advance(); None when the
+        engine cannot measure it
+    """
+
+    s_m: np.ndarray
+    x_m: np.ndarray
+    z_m: np.ndarray
+    tip_angle_rad: float | None = None
+    normal_force_n: np.ndarray | None = None
+    tangential_force_n: np.ndarray | None = None
+
+
+@dataclass
+class BodyState:
+    """One free body ([[bodies]]), world frame.
+
+    position_m : ndarray, shape (3,) — centre [m]
+    rotation : ndarray, shape (3,) — orientation from the world axes as a rotation vector (axis times
+        angle [rad]), as the spec gives it at t = 0
+    velocity_m_s : ndarray, shape (3,), or None — centre velocity [m/s]; None for a quasi-static engine
+    """
+
+    position_m: np.ndarray
+    rotation: np.ndarray
+    velocity_m_s: np.ndarray | None = None
 
 
 class EngineClock:

@@ -22,7 +22,9 @@ class Trace:
 
     frames : list of dict, one per output time — t_s [s], s_m, x_m, z_m [m], tip_angle_rad [rad] or
         None, contact_force_n (3,) [N] or None, and curvature_s_m [m] / curvature_1pm [1/m] where the
-        engine reports its own curvature
+        engine reports its own curvature; with [[fingers]] or [[bodies]] also `fingers` (per finger:
+        FINGER_KEYS) and `bodies` (per body: BODY_KEYS), the top-level fields then being finger 0's
+        (docs/results-format.md)
     setup_s, wall_s : build time and stepping time [s] (perf_counter)
     engine_s : the part of wall_s inside the engine's own step calls [s]; the rest is adapter time
     steps : engine steps taken; notes : modelling choices the result must carry
@@ -143,7 +145,9 @@ class Session:
         if self.cls.friction_caveat and self.scenario.frictional:
             self.backend.notes.append(f"held friction: {self.cls.friction_caveat}")
         self.trace.backend_version = self.cls.version()  # after build: the engine's import counts as setup
-        self.trace.frames.append(frame(0.0, self.backend.observe()))
+        first = frame(0.0, self.backend.observe())
+        _check_grasp_keys(self.scenario, first, self.trace.backend)
+        self.trace.frames.append(first)
         return self
 
     def step_to(self, t_s: float, observe: bool = True) -> dict | None:
@@ -188,6 +192,17 @@ class Session:
         self.close()
 
 
+def _check_grasp_keys(scenario: spec.Scenario, first: dict, backend: str) -> None:
+    """TypeError unless a backend that took [[fingers]] or [[bodies]] reports every finger and body
+    (Observation.fingers, .bodies), and one that did not reports neither."""
+    placed = bool(scenario.fingers or scenario.bodies)
+    want = {"fingers": len(scenario.all_fingers), "bodies": len(scenario.bodies)} if placed else {}
+    got = {key: len(first[key]) for key in ("fingers", "bodies") if key in first}
+    if got != want:
+        raise TypeError(f"{backend}: observed {got or 'no fingers or bodies'}, expected {want or 'neither'} "
+                        "(Observation.fingers and .bodies are given exactly for scenarios with [[fingers]] or [[bodies]])")
+
+
 def simulate(scenario, backend: str, settings: dict | None = None, *, quick: bool = False,
              times=None, until: float | None = None, record: str = "all", backend_class=None) -> Trace:
     """Run one case in this process and return its Trace.
@@ -223,5 +238,28 @@ def frame(t: float, obs) -> dict:
             raise FloatingPointError(f"non-finite curvature at t = {t:g} s")
         out["curvature_s_m"] = np.asarray(obs.curvature_s_m, float).tolist()
         out["curvature_1pm"] = kappa.tolist()
+    if obs.fingers is not None:  # only with [[fingers]] or [[bodies]]: other frames keep their keys
+        out["fingers"] = [_plain(t, f, FINGER_KEYS) for f in obs.fingers]
+    if obs.bodies is not None:
+        out["bodies"] = [_plain(t, b, BODY_KEYS) for b in obs.bodies]
+    return out
+
+
+FINGER_KEYS = ("s_m", "x_m", "z_m", "tip_angle_rad", "normal_force_n", "tangential_force_n")
+BODY_KEYS = ("position_m", "rotation", "velocity_m_s")
+
+
+def _plain(t: float, state, keys: tuple) -> dict:
+    """A FingerState or BodyState as {key: list of floats, a float, or None}; FloatingPointError if not finite."""
+    out = {}
+    for key in keys:
+        value = getattr(state, key)
+        if value is None:
+            out[key] = None
+            continue
+        array = np.asarray(value, float)
+        if not np.all(np.isfinite(array)):
+            raise FloatingPointError(f"non-finite {key} at t = {t:g} s")
+        out[key] = float(array) if array.ndim == 0 else array.tolist()
     return out
 
