@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from trhbench.metrics import core, series
+from trhbench.metrics import core, grasp, series
 
 FINAL, SERIES, TIMING = "final state", "time series", "timing"
 
@@ -32,6 +32,9 @@ class Metric:
     description: str
     compute: Callable
     label: str = ""  # short column header for report tables; "" keeps it out of the tables
+    # the scenarios it applies to (a predicate on the Scenario); None: every one. A record of another
+    # scenario leaves it out, so that records, tables and CSVs of those scenarios stay as they were
+    applies: Callable | None = None
 
 
 class Context:
@@ -95,7 +98,8 @@ class Context:
 def _last_change(scenario) -> float:
     """Time [s] after which the actuator's schedule and every point load's are constant."""
     act = scenario.actuator
-    return max([_settles_at(*(act.pressure or act.moment)), *(_settles_at(*ld.force) for ld in scenario.loads)])
+    return max([_settles_at(*(act.pressure or act.moment)), *(_settles_at(*ld.force) for ld in scenario.loads),
+                *(body.support_gone_at for body in scenario.bodies)])
 
 
 def _settles_at(times, values) -> float:
@@ -177,6 +181,40 @@ def _sliding_mu(ctx) -> float | None:
 def _friction_ratio_error(ctx) -> float | None:
     mu, ratio = _sliding_mu(ctx), _friction_ratio(ctx)
     return None if mu is None or ratio is None else 100.0 * (ratio / mu - 1)
+
+
+def _has_bodies(scenario) -> bool:
+    """scenarios with [[bodies]]"""
+    return bool(scenario.bodies)
+
+
+def _pinch(ctx, key: str):
+    """A figure of the pinch reference (None where the scenario has none)."""
+    return (getattr(ctx.ref, "pinch", None) or {}).get(key)
+
+
+def _pinch_fingers(ctx, key: str) -> float | None:
+    """Mean over the reference's fingers of |key| [N]."""
+    fingers = _pinch(ctx, "fingers")
+    return None if not fingers else float(np.mean([abs(f[key]) for f in fingers]))
+
+
+def _drop(ctx) -> float | None:
+    drop = ctx.memo("drop", lambda: grasp.drop_series(ctx.frames, ctx.scenario))
+    return None if drop is None else float(drop[-1])
+
+
+def _drop_error_mm(ctx) -> float | None:
+    error = _difference(_drop(ctx), _pinch(ctx, "drop_m"))
+    return None if error is None else 1e3 * error
+
+
+def _drop_error_pct(ctx) -> float | None:
+    """100 (drop - drop_ref) / |drop_ref|, None where |drop_ref| < grasp.DROP_FLOOR_L finger lengths."""
+    drop, ref = _drop(ctx), _pinch(ctx, "drop_m")
+    if drop is None or ref is None or abs(ref) < grasp.DROP_FLOOR_L * ctx.scenario.all_fingers[0].finger.length:
+        return None
+    return 100.0 * (drop - ref) / abs(ref)
 
 
 def _difference(a, b):
@@ -291,6 +329,62 @@ _ALL = [
     Metric("settling_time_error_s", "s", SERIES, "zero", "{:+.3f}", 0.01,
            "2 % settling time (last exit from the band around each curve's own final angle) minus the "
            "reference's", _series(series.settling_time_error_s)),
+    Metric("held", "bool", FINAL, None, "{}", 0.0,
+           "the first body is still held at the final time: it has moved less than 10 % of its size along gravity "
+           "since its weight came on (support_removed_at; t = 0 without a support)",
+           lambda ctx: grasp.held(ctx.frames, ctx.scenario), label="held", applies=_has_bodies),
+    Metric("held_ref", "bool", FINAL, None, "{}", 0.0, "the pinch reference holds the body at the final time",
+           lambda ctx: _pinch(ctx, "held"), label="ref held", applies=_has_bodies),
+    Metric("drop_time_s", "s", FINAL, None, "{:.3f}", 0.0,
+           "when the first body had moved 10 % of its size along gravity since its weight came on (a body that "
+           "slips out falls that far in sqrt(0.2 h / g): 25 ms for a 30 mm cube in air); None while held",
+           lambda ctx: grasp.drop_time(ctx.frames, ctx.scenario), label="drop t [s]", applies=_has_bodies),
+    Metric("body_drop_m", "m", FINAL, None, "{:.3e}", 0.0,
+           "the first body's displacement along gravity (positive down) from when its weight came on to the final "
+           "time: the grasp's sag as the fingers take the weight", _settled(_drop), label="drop [m]",
+           applies=_has_bodies),
+    Metric("body_drop_ref_m", "m", FINAL, None, "{:.3e}", 0.0,
+           "the pinch reference's drop of the box over the same span (None where the reference drops it)",
+           lambda ctx: _pinch(ctx, "drop_m"), label="ref [m]", applies=_has_bodies),
+    Metric("body_drop_error_mm", "mm", FINAL, "zero", "{:+.3f}", 0.01,
+           "1000 (drop - drop_ref), in millimetres (the drop may be a fraction of a millimetre)",
+           _settled(_drop_error_mm),
+           label="drop err [mm]", applies=_has_bodies),
+    Metric("body_drop_error_pct", "%", FINAL, "zero", "{:+.1f}", 1.0,
+           "100 (drop - drop_ref) / |drop_ref|; None where |drop_ref| is below 0.1 % of the finger length (0.1 mm "
+           "on 0.1 m), the level of the engines' contact tolerances: read body_drop_error_mm",
+           _settled(_drop_error_pct), label="drop err [%]", applies=_has_bodies),
+    Metric("finger_normal_force_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "mean over the fingers of |N|, each finger's net force on the bodies along the contact normals, at the "
+           "final time", _settled(lambda ctx: grasp.finger_force(ctx.final, "normal")), label="N/finger [N]",
+           applies=_has_bodies),
+    Metric("finger_normal_force_ref_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the pinch reference's normal force per finger", lambda ctx: _pinch_fingers(ctx, "normal_force_n"),
+           label="ref [N]", applies=_has_bodies),
+    Metric("finger_normal_force_error_pct", "%", FINAL, "zero", "{:+.1f}", 0.5, "100 (N - N_ref) / |N_ref|",
+           _settled(lambda ctx: _pct(grasp.finger_force(ctx.final, "normal"), _pinch_fingers(ctx, "normal_force_n"))),
+           label="N err [%]", applies=_has_bodies),
+    Metric("finger_tangential_force_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "mean over the fingers of |T|, each finger's net friction force on the bodies (along the contact "
+           "tangents), at the final time: half the net weight each in a held symmetric pinch",
+           _settled(lambda ctx: grasp.finger_force(ctx.final, "tangential")), label="T/finger [N]",
+           applies=_has_bodies),
+    Metric("finger_tangential_force_ref_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the pinch reference's |tangential force| per finger", lambda ctx: _pinch_fingers(ctx, "tangential_force_n"),
+           applies=_has_bodies),
+    Metric("finger_tangential_force_error_pct", "%", FINAL, "zero", "{:+.1f}", 0.5, "100 (T - T_ref) / |T_ref|",
+           _settled(lambda ctx: _pct(grasp.finger_force(ctx.final, "tangential"),
+                                     _pinch_fingers(ctx, "tangential_force_n"))), label="T err [%]", applies=_has_bodies),
+    Metric("holding_limit_ref_n", "N", FINAL, None, "{:.4f}", 0.0,
+           "the pinch reference's holding limit: the largest net weight its grasp holds at the final actuation "
+           "(2 mu N = W)", lambda ctx: _pinch(ctx, "max_net_weight_n"), label="hold limit [N]", applies=_has_bodies),
+    Metric("holding_pressure_ref_pa", "Pa", FINAL, None, "{:.4g}", 0.0,
+           "the pinch reference's smallest supply pressure that holds the body's net weight at the end (None for a "
+           "constant_moment actuator: holding_moment_ref_nm)", lambda ctx: _pinch(ctx, "min_pressure_pa"),
+           label="hold p [Pa]", applies=_has_bodies),
+    Metric("holding_moment_ref_nm", "N*m", FINAL, None, "{:.4g}", 0.0,
+           "the same for a constant_moment actuator: the smallest moment that holds", lambda ctx: _pinch(ctx, "min_moment_nm"),
+           applies=_has_bodies),
     Metric("wall_s", "s", TIMING, "lower", "{:.3g}", 0.01,
            "wall time (perf_counter) inside the engine's advance calls only", lambda ctx: ctx.timing["wall_s"], label="wall [s]"),
     Metric("setup_s", "s", TIMING, "lower", "{:.3g}", 0.05,
@@ -318,7 +412,7 @@ def compute(scenario, frames: list[dict], timing: dict, reference) -> dict:
     reference : a `trhbench.reference.Reference`
     """
     ctx = Context(scenario, frames, timing, reference)
-    return {name: _finite(m.compute(ctx)) for name, m in METRICS.items()}
+    return {name: _finite(m.compute(ctx)) for name, m in METRICS.items() if m.applies is None or m.applies(scenario)}
 
 
 def _finite(value):
@@ -382,12 +476,16 @@ def markdown() -> str:
              "", "- **static**: the planar elastica at the final load, reached along the load path;",
              "- **dynamic**: the converged planar Kirchhoff rod in time, with inertia, Kelvin–Voigt damping, drag,",
              "  added mass and buoyancy (docs/dynamic-reference.md). Time-series metrics are None where a",
-             "  scenario has no dynamic reference (the record's notes say why).", "",
+             "  scenario has no dynamic reference (the record's notes say why);",
+             "- **pinch**: for scenarios with [[bodies]], the two-finger pinch of a box (`trhbench.reference.pinch`,",
+             "  docs/physics.md), which the grasp metrics (held, drop, each finger's forces, holding limits) read;",
+             "  they are left out of the records of other scenarios.", "",
              "Each reference reports its own error estimate in results.json (`references[...].error`,",
              "`references[...].dynamic.error_deg`).", "",
              "| metric | unit | kind | better | compare floor | definition |", "|---|---|---|---|---|---|"]
     for m in METRICS.values():
         better = {"zero": "closer to 0", None: "—"}.get(m.better, m.better)
-        lines.append(f"| `{m.name}` | {m.unit} | {m.kind} | {better} | {m.floor:g} | {m.description.replace('|', chr(92) + '|')} |")
+        text = m.description + ("" if m.applies is None else f" (only in records of {m.applies.__doc__})")
+        lines.append(f"| `{m.name}` | {m.unit} | {m.kind} | {better} | {m.floor:g} | {text.replace('|', chr(92) + '|')} |")
     lines += ["", "Timings are of one run on one machine (perf_counter wall time); compare ratios within a run.", ""]
     return "\n".join(lines)

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.timeout(900)  # the fixture runs every backend on every
 
 from trhbench import spec
 from trhbench.backends import registry
-from trhbench.metrics import METRIC_NAMES
+from trhbench.metrics import METRIC_NAMES, METRICS
 
 AVAILABLE = [name for name in registry.BACKENDS if not registry.missing(name)]
 
@@ -48,7 +48,7 @@ def test_ok_rows_have_finite_declared_metrics(quick_run, backend):
     for r in cases(quick_run, backend):
         if r["status"] != "ok":
             continue
-        assert set(METRIC_NAMES) <= set(r["metrics"])
+        assert {n for n in METRIC_NAMES if METRICS[n].applies is None} <= set(r["metrics"])  # scoped: grasps only
         settled = not r["metrics"]["not_settled"]  # a final window not at rest has no final-state readings
         for key in ("tip_angle_deg",) * settled + ("final_tip_amplitude_deg", "wall_s", "setup_s", "sim_time_s",
                                                    "realtime_factor"):

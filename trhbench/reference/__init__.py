@@ -132,6 +132,8 @@ class Reference:
     contact_normal_force_n = _stored("contact_normal_force_n", "Final net contact force along the contact normal [N].")
     contact_tangential_force_n = _stored("contact_tangential_force_n",
                                          "Final net contact force along the contact tangent (n_z, 0, -n_x) [N].")
+    pinch = _stored("pinch", "The pinch reference's own figures (trhbench.reference.pinch: held, drop_m, "
+                             "fingers, the holding limits), or None.")
 
     def __init__(self, data: dict | None):
         self.data = data or {"problem": "no reference computed"}

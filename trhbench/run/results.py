@@ -278,13 +278,54 @@ def _content_problem(record: dict) -> str | None:
     for name, value in (record.get("series") or {}).items():
         if not _numbers(value):
             return f".series.{name}: expected an array of numbers"
-    return _curve_problem(record.get("shape"), ".shape", ("x_m", "z_m")) or _frames_problem(record.get("frames"))
+    return (_curve_problem(record.get("shape"), ".shape", ("x_m", "z_m")) or _frames_problem(record.get("frames"))
+            or _grasp_problem(record))
+
+
+def _grasp_problem(record: dict) -> str | None:
+    """The fields of a record with [[fingers]] or [[bodies]]: `grasp` (each finger's final centreline
+    and forces, each body's pose) and the fingers' and bodies' viewer frames."""
+    grasp, frames = record.get("grasp"), record.get("frames") or {}
+    if grasp is None:
+        return None if "fingers" not in frames and "bodies" not in frames else ".frames: fingers or bodies without grasp"
+    if not isinstance(grasp, dict) or not isinstance(grasp.get("fingers"), list) or not isinstance(grasp.get("bodies"), list):
+        return ".grasp: expected a JSON object with fingers and bodies arrays"
+    for i, f in enumerate(grasp["fingers"]):
+        where = f".grasp.fingers[{i}]"
+        if not isinstance(f, dict):
+            return f"{where}: expected a JSON object"
+        vectors = {k: f.get(k) for k in ("normal_force_n", "tangential_force_n") if f.get(k) is not None}
+        problem = _curve_problem({k: f.get(k) for k in ("s_m", "x_m", "z_m") if k in f}, where, ("x_m", "z_m"))
+        if problem or not _number(f.get("tip_angle_deg")) or not all(_numbers(v) for v in vectors.values()):
+            return problem or f"{where}: expected tip_angle_deg a number and the forces arrays of numbers or null"
+    for i, b in enumerate(grasp["bodies"]):
+        if not isinstance(b, dict) or not _numbers(b.get("position_m")) or not _numbers(b.get("rotation")) \
+                or not (b.get("velocity_m_s") is None or _numbers(b["velocity_m_s"])):
+            return f".grasp.bodies[{i}]: expected position_m and rotation arrays of numbers, velocity_m_s one or null"
+    return _grasp_frames_problem(frames, len(grasp["fingers"]), len(grasp["bodies"]))
+
+
+def _grasp_frames_problem(frames: dict, fingers: int, bodies: int) -> str | None:
+    """frames.fingers (per finger x_m, z_m per frame) and frames.bodies (per body position_m, rotation per frame)."""
+    n = len(frames.get("t_s") or [])
+    for key, count, fields in (("fingers", fingers, ("x_m", "z_m")), ("bodies", bodies, ("position_m", "rotation"))):
+        views = frames.get(key)
+        if views is None:
+            continue
+        if not isinstance(views, list) or len(views) != count:
+            return f".frames.{key}: expected an array of {count} (one per entry of grasp.{key})"
+        for i, view in enumerate(views):
+            if not isinstance(view, dict) or not all(_numbers(view.get(k), True) and len(view[k]) == n for k in fields):
+                return f".frames.{key}[{i}]: expected {' and '.join(fields)}, arrays of {n} arrays of numbers"
+    return None
 
 
 def _metric_problem(name: str, value) -> str | None:
     metric = METRICS.get(name)
     if metric is not None and metric.unit == "text":
         ok, expected = value is None or isinstance(value, str), "a string or null"
+    elif metric is not None and metric.unit == "bool":
+        ok, expected = value is None or isinstance(value, bool), "true, false or null"
     elif metric is not None:
         ok, expected = _number(value), "a number or null"
     else:  # a backend's extra metrics: counts, rates, words
@@ -358,12 +399,20 @@ def _dynamic_problem(dyn) -> str | None:
 def to_csv(records: list[dict]) -> str:
     """One flat row per record."""
     buf = io.StringIO()
-    cols = ["scenario", "spec_hash", "backend", "backend_version", "status", "message", *METRIC_NAMES, "settings"]
+    names = csv_metrics(records)
+    cols = ["scenario", "spec_hash", "backend", "backend_version", "status", "message", *names, "settings"]
     writer = csv.writer(buf)
     writer.writerow(cols)
     for r in records:
         m = r.get("metrics") or {}
         writer.writerow([r["scenario"], r["spec_hash"], r["backend"], r.get("backend_version") or "",
-                         r["status"], r.get("message", ""), *["" if m.get(k) is None else m[k] for k in METRIC_NAMES],
+                         r["status"], r.get("message", ""), *["" if m.get(k) is None else m[k] for k in names],
                          json.dumps(r.get("settings", {}), sort_keys=True)])
     return buf.getvalue()
+
+
+def csv_metrics(records: list[dict]) -> list[str]:
+    """The CSV's metric columns: every metric that applies to all scenarios, and a scoped one (the
+    grasp metrics) only where some record carries it, so that other runs' CSVs keep their columns."""
+    present = {name for r in records for name in (r.get("metrics") or {})}
+    return [name for name in METRIC_NAMES if METRICS[name].applies is None or name in present]

@@ -330,6 +330,22 @@ class Body:
         """Mean density [kg/m^3]."""
         return self.mass / self.volume
 
+    @property
+    def weight_on_at(self) -> float:
+        """When the net weight starts to come off the support [s]: support_removed_at (0 without a support)."""
+        return 0.0 if self.support_removed_at is None else self.support_removed_at
+
+    @property
+    def support_gone_at(self) -> float:
+        """When the support carries nothing any more [s] (0 without a support)."""
+        return self.weight_on_at + (0.0 if self.support_removed_at is None else self.support_release_time)
+
+    def extent_along(self, direction) -> float:
+        """The body's width along `direction` (3,; normalised here) in its initial pose [m]."""
+        d = np.asarray(direction, float) / np.linalg.norm(direction)
+        solid = solids.body_solid(self)
+        return float((solid.support(d) - solid.support(-d)) @ d)
+
     def support_share(self, t: float) -> float:
         """The share of the body's net weight the support carries at time t [s]: 1 until
         support_removed_at, then down linearly to 0 over support_release_time (0 without a support)."""
