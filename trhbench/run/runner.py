@@ -699,15 +699,48 @@ def _fill_results(record: dict, scenario: spec.Scenario, raw: dict, ref: referen
     record["shape"] = {"s_m": last["s_m"], "x_m": last["x_m"], "z_m": last["z_m"],
                        "curvature_s_m": s.tolist(), "curvature_1pm": kappa.tolist()}
     record["frames"] = _downsample(frames)
+    if "fingers" in last:  # [[fingers]] or [[bodies]]: only then, so that other records keep their fields
+        _fill_grasp(record, scenario, frames)
+
+
+def _fill_grasp(record: dict, scenario: spec.Scenario, frames: list[dict]) -> None:
+    """The grasp's series (the first body's drop, the fingers' mean forces), every finger's and body's
+    final state (`grasp`) and their viewer frames (docs/results-format.md)."""
+    from trhbench.metrics import grasp
+
+    drop = grasp.drop_series(frames, scenario)
+    if drop is not None:
+        record["series"]["body_drop_m"] = drop.tolist()
+    for part in ("normal", "tangential"):
+        record["series"][f"finger_{part}_force_n"] = grasp.finger_force_series(frames, part)
+    last = frames[-1]
+    fingers = [{"s_m": f["s_m"], "x_m": f["x_m"], "z_m": f["z_m"],
+                "tip_angle_deg": None if f["tip_angle_rad"] is None else math.degrees(f["tip_angle_rad"]),
+                "normal_force_n": f["normal_force_n"], "tangential_force_n": f["tangential_force_n"]}
+               for f in last["fingers"]]
+    record["grasp"] = {"fingers": fingers, "bodies": last["bodies"]}
+    pick = _picked(frames)
+    record["frames"]["fingers"] = [_downsample([{**f["fingers"][k], "t_s": f["t_s"]} for f in frames])
+                                   for k in range(len(fingers))]
+    for view in record["frames"]["fingers"]:
+        del view["t_s"]  # the record's frames.t_s
+    record["frames"]["bodies"] = [{key: [frames[i]["bodies"][k][key] for i in pick] for key in ("position_m", "rotation")}
+                                  for k in range(len(last["bodies"]))]
+
+
+def _picked(frames: list[dict]):
+    """Indices of the at most MAX_FRAMES frames kept for the viewer, evenly spaced over the run."""
+    import numpy as np
+
+    return np.unique(np.linspace(0, len(frames) - 1, min(MAX_FRAMES, len(frames))).round().astype(int))
 
 
 def _downsample(frames: list[dict]) -> dict:
     """At most MAX_FRAMES frames of at most MAX_POINTS centreline points, for the viewer."""
     import numpy as np
 
-    pick = np.unique(np.linspace(0, len(frames) - 1, min(MAX_FRAMES, len(frames))).round().astype(int))
     out = {"t_s": [], "x_m": [], "z_m": []}
-    for i in pick:
+    for i in _picked(frames):
         f = frames[i]
         s = np.asarray(f["s_m"])
         grid = np.linspace(s[0], s[-1], min(MAX_POINTS, s.size))
