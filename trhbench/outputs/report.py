@@ -41,9 +41,22 @@ def spread(records: list[dict]) -> str:
     return f"Unscored: the spread across engines is all there is to judge by: {text}."
 
 
+def table_columns(records: list[dict]) -> list:
+    """The metrics shown for one scenario's records: the registry's table metrics that apply to every
+    scenario; where the records carry scoped ones (a grasp of free bodies), those too, and of the
+    others only the columns some record fills (the single finger's obstacle and shape columns would
+    be dashes throughout)."""
+    carried = {name for r in records for name in (r.get("metrics") or {})}
+    scoped = [m for m in table_metrics() if m.applies is not None and m.name in carried]
+    if not scoped:
+        return [m for m in table_metrics() if m.applies is None]
+    filled = {name for r in records for name, v in (r.get("metrics") or {}).items() if v is not None}
+    return [m for m in table_metrics() if m in scoped or (m.applies is None and m.name in filled)]
+
+
 def scenario_table(records: list[dict]) -> str:
     """Markdown table of one scenario's records."""
-    columns = table_metrics()
+    columns = table_columns(records)
     head = ["backend", "status", *[m.label for m in columns], "extra", "settings"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in records:
