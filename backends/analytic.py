@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from trhbench.backends.base import Backend, Observation, Unsupported, claims
+from trhbench.backends.base import Backend, BodyState, FingerState, Observation, Unsupported, claims
 from trhbench.backends.contract_cases import BOX_13
 from trhbench.physics.torque import ModelRangeError
-from trhbench.reference import model
+from trhbench.physics import bodies as solids
+from trhbench.reference import model, pinch
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
 
@@ -24,6 +25,9 @@ class QuasiStaticElastica(Backend):
     models_point_loads = True  # the reference's discrete rod takes them (trhbench.reference.contact)
     batch_safe = True  # plain Python and SciPy: nothing outlives a case
     models_out_of_plane_gravity = False
+    # decided in build(): the symmetric two-finger pinch of a box (trhbench.reference.pinch) only; any other
+    # scene of [[fingers]] or [[bodies]] is unsupported with the reference's own reason
+    models_several_fingers = models_free_bodies = None
     why_not = {"models_out_of_plane_gravity": "the reference is planar"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
     validation_claims = claims(
@@ -50,13 +54,28 @@ class QuasiStaticElastica(Backend):
         return f"scipy {scipy.__version__}"
 
     def build(self) -> None:
-        self.path = model.QuasiStatic(self.scenario)
-        self.shape = self._step(0.0)
+        if self.scenario.fingers or self.scenario.bodies:
+            self.grasp = PinchPath(self.scenario, self.settings["points"], self.notes)
+            self._advance_grasp(0.0)
+        else:
+            self.grasp = None
+            self.path = model.QuasiStatic(self.scenario)
+            self.shape = self._step(0.0)
         self.notes.append("quasi-static: no inertia, drag or added mass (they vanish at equilibrium)")
 
     def advance(self, t_s: float) -> None:
+        if self.grasp is not None:
+            return self._advance_grasp(t_s)
         self.shape = self._step(t_s)
         self.steps = self.path.solves
+
+    def _advance_grasp(self, t_s: float) -> None:
+        try:
+            with self.engine:
+                self.grasp.step(t_s)
+        except (ModelRangeError, ValueError) as exc:  # ValueError: brentq lost an event between load steps
+            raise Unsupported(f"no pinch reference can be had at t = {t_s:g} s: {exc}") from exc
+        self.steps += 1
 
     def _step(self, t_s: float):
         try:
@@ -66,10 +85,50 @@ class QuasiStaticElastica(Backend):
             raise Unsupported(f"no reference can be had at t = {t_s:g} s: {exc}") from exc
 
     def observe(self) -> Observation:
+        if self.grasp is not None:
+            return self.grasp.observe()
         sh, n = self.shape, self.settings["points"]
         idx = np.linspace(0, len(sh.s) - 1, n).round().astype(int)
         force = sh.contact_force if self.scenario.obstacles else None
         return Observation(sh.s[idx], sh.x[idx], sh.z[idx], sh.tip_angle, force)
+
+
+class PinchPath:
+    """The pinch reference's load path (`trhbench.reference.pinch.Path`) stepped to each output time:
+    its fingers, their forces on the box and the box, as observations. After a drop the reference
+    follows the fingers only; the box is then shown falling freely from the slip (its net weight over
+    its mass and added mass, no drag), so that every engine's drop is read the same way."""
+
+    def __init__(self, scenario, points: int, notes: list):
+        try:
+            self.pinch = pinch.symmetric_pinch(scenario)
+        except pinch.NoReference as exc:
+            raise Unsupported(f"{exc}: the quasi-static backend is the pinch reference, which models no other "
+                              "scene of [[fingers]] or [[bodies]]") from exc
+        self.path, self.points, self.notes = pinch.Path(self.pinch), points, notes
+        body = self.pinch.body
+        self.fall = solids.net_weight(body, scenario) / (body.mass + solids.added_mass(body, scenario))  # [m/s^2]
+
+    def step(self, t_s: float) -> None:
+        self.path.step(float(t_s))
+
+    def observe(self) -> Observation:
+        snap = pinch.snapshot(self.path, self.points)
+        s = np.linspace(0.0, self.pinch.local.finger.length, self.points)
+        fingers = [FingerState(s, shape[:, 0], shape[:, 2], snap.tip_angle_rad, normal, tangential)
+                   for shape, normal, tangential in zip(snap.shapes, snap.normal, snap.tangential)]
+        body = BodyState(self._centre(snap), np.asarray(self.pinch.body.rotation, float))
+        first = fingers[0]
+        return Observation(s, first.x_m, first.z_m, first.tip_angle_rad, None, fingers=fingers, bodies=[body])
+
+    def _centre(self, snap) -> np.ndarray:
+        """The box's centre [m]: the reference's while held, else in free fall since the drop."""
+        if snap.box_centre is not None:
+            return snap.box_centre
+        path = self.path
+        along = pinch.world_direction(self.pinch, self.pinch.along)
+        at_drop = np.asarray(self.pinch.body.position, float) + path.box_shift * along
+        return at_drop + 0.5 * self.fall * max(0.0, path.t - path.dropped_at) ** 2
 
 
 class ConstantCurvatureLagrangian(Backend):

@@ -10,8 +10,11 @@ BODY = "[[bodies]]\nshape = 'sphere'\nsize = ['20 mm']\nmass = '5 g'\nposition =
 FINGER = "[[fingers]]\nbase = [0, 0, 0.05]\ndirection = [1, 0, 0]\ncurl = [0, 0, -1]\n"
 
 
-@pytest.mark.parametrize("name", list(registry.BUILTIN))
-def test_every_backend_refuses_the_pinch_with_its_reason(name):
+REFUSING = [name for name in registry.BUILTIN if registry.load_class(name).models_several_fingers is False]
+
+
+@pytest.mark.parametrize("name", REFUSING)
+def test_every_backend_not_taught_them_refuses_the_pinch_with_its_reason(name):
     reason = unsupported_reason(registry.load_class(name), make("[actuator]\npressure = '10 kPa'\n" + FINGER + BODY))
     assert reason and "placed fingers ([[fingers]])" in reason and "free bodies ([[bodies]])" in reason
     assert reason.endswith("(its adapter builds one [finger], no bodies)") and len(reason) <= 160  # whole in the table

@@ -495,6 +495,11 @@ def _world(pinch: Pinch, uv) -> np.ndarray:
     return pinch.scenario.fingers[0].to_world(np.column_stack([uv[:, 0], 0 * uv[:, 0], -uv[:, 1]]))
 
 
+def world_direction(pinch: Pinch, uv) -> np.ndarray:
+    """A direction (u, v) of finger 0's frame in the world, shape (3,)."""
+    return pinch.scenario.fingers[0].frame @ np.array([uv[0], 0.0, -uv[1]])
+
+
 def _mirrored(pinch: Pinch, points) -> np.ndarray:
     """World points of finger 0 mirrored onto finger 1's side."""
     f0, f1 = pinch.scenario.fingers
@@ -516,6 +521,34 @@ def _fingers(pinch: Pinch, path: Path) -> list[dict]:
                     "contact_point_m": None if point is None else point.tolist(),
                     "shape": {"x_m": points[:, 0].tolist(), "y_m": points[:, 1].tolist(), "z_m": points[:, 2].tolist()}})
     return out
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The pinch at a path's current load, world frame: per finger its centreline `shapes` (n, 3) [m],
+    tip angle [rad] and the force of the finger on the box split into its `normal` and `tangential`
+    parts (3,) [N]; the box's centre [m], or None once dropped (the reference does not follow it)."""
+
+    shapes: tuple
+    tip_angle_rad: float
+    normal: tuple
+    tangential: tuple
+    box_centre: np.ndarray | None
+
+
+def snapshot(path: Path, points: int = 41) -> Snapshot:
+    """Where `path` stands now (after its last `step`), as a quasi-static engine reports it."""
+    pinch, eq = path.pinch, path.eq
+    held = path.state == "held"
+    shape = _world(pinch, eq.nodes(points))
+    normal = -eq.normal_force * world_direction(pinch, pinch.normal) if held else np.zeros(3)  # the face faces the finger
+    tangential = -eq.tangential_force * world_direction(pinch, pinch.along) if held else np.zeros(3)
+    mirror = lambda v: _mirrored(pinch, v[None])[0] - _mirrored(pinch, np.zeros((1, 3)))[0]
+    shift = _box_displacement(pinch, path)
+    centre = None if shift is None else np.asarray(pinch.body.position, float) + shift
+    plain = lambda v: v + 0.0  # no -0.0 in a record
+    return Snapshot((shape, _mirrored(pinch, shape)), eq.tip_angle, (plain(normal), plain(mirror(normal))),
+                    (plain(tangential), plain(mirror(tangential))), centre)
 
 
 def _box_displacement(pinch: Pinch, path: Path) -> list | None:
