@@ -18,23 +18,28 @@ inertia only, which for short links (c dt / I of 10–50 here) cancels the sprin
 stop creeping and the chain never reaches equilibrium (measured, see docs/backends/pymunk.md).
 pymunk detects the contacts (pre_solve) but does not resolve them; the pivots are closed by a
 position shift each step because the joint-space velocities carry no drift correction.
+
+Several fingers and free bodies (`Grasp`, issue 30): each finger is this chain built at its
+`Placement`, the bodies dynamic pymunk bodies, and one contact solve per step couples them all.
 """
 from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation, RodEngine, claims
+from trhbench.backends.base import Backend, BodyState, FingerState, Observation, RodEngine, Unsupported, claims, fit_step
 from trhbench.backends.contract_cases import BOX_8, SLOPE, knife
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
+from trhbench.physics import bodies as solids
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
 
-FINGER, OBSTACLE = 1, 2  # collision types
+FINGER, OBSTACLE, BODY = 1, 2, 3  # collision types
 GAUSS = np.polynomial.legendre.leggauss(3)  # drag quadrature along a link (nodes, weights on [-1, 1])
 
 
@@ -49,6 +54,32 @@ class Units:
     def bias(self, correction_time_s: float) -> float:
         """Chipmunk error bias (fraction of error left after one time unit) for an e-folding time [s]."""
         return math.exp(-self.T / correction_time_s)
+
+
+class Placement(NamedTuple):
+    """Where a chain lies in pymunk's plane (X, Y) = world (x, z): its clamp `origin` [pymunk units],
+    the `angle` of its straight direction from +X [rad], and `bend`, the sense inflation turns it in:
+    -1 clockwise (the single finger, curling toward -z), +1 counter-clockwise. The chain is the same
+    either way: a mirrored finger differs only in the sign of its actuator couple and tip angle."""
+
+    origin: tuple = (0.0, 0.0)
+    angle: float = 0.0
+    bend: float = -1.0
+
+    @classmethod
+    def of(cls, placed, unit_length: float) -> "Placement":
+        """The placement of a spec PlacedFinger bending in the x–z plane (lengths in units of `unit_length` [m])."""
+        (dx, _, dz), (cx, _, cz) = placed.direction, placed.curl
+        return cls((placed.base[0] / unit_length, placed.base[2] / unit_length), math.atan2(dz, dx),
+                   math.copysign(1.0, dx * cz - dz * cx))
+
+    def point(self, along: float) -> tuple:
+        """The point `along` the straight chain from its clamp [pymunk units] (exactly (along, 0) unplaced)."""
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        return (self.origin[0] + along * c, self.origin[1] + along * s)
+
+
+SINGLE = Placement()  # the single [finger]: clamped at the origin along +x, curling toward -z
 
 
 def suffix_matrix(values: np.ndarray) -> np.ndarray:
@@ -302,14 +333,21 @@ class JointSpace:
             lhs = lhs + m_a
         return lhs, (px, py, mpx, mpy), (jx, jy), m_a
 
-    def correct(self, x, y, angle, vx, vy, omega, contacts=()):
-        """Damped, added-mass- and contact-corrected link velocities vx, vy (n,), spins (n,) from pymunk's,
-        and the contact impulse on the obstacles (2,)."""
+    def free(self, x, y, angle, vx, vy, omega):
+        """The step's joint-space system before contact, lhs qd = rhs: lhs (n, n) (mass, added mass, dt D),
+        rhs (n,) (pymunk's momentum and the added mass' last rates), the Jacobian rows (px, py) of the
+        links' velocities per joint rate, and the joints (jx, jy)."""
         lhs, (px, py, mpx, mpy), (jx, jy), m_a = self.mass_matrix(x, y, angle)
         lhs = lhs + self.damping
         rhs = vx @ mpx + vy @ mpy + np.cumsum((self.inertia * omega)[::-1])[::-1]
         if m_a is not None:
             rhs = rhs + (m_a + self.rot_added) @ self.qd
+        return lhs, rhs, (px, py), (jx, jy)
+
+    def correct(self, x, y, angle, vx, vy, omega, contacts=()):
+        """Damped, added-mass- and contact-corrected link velocities vx, vy (n,), spins (n,) from pymunk's,
+        and the contact impulse on the obstacles (2,)."""
+        lhs, rhs, (px, py), (jx, jy) = self.free(x, y, angle, vx, vy, omega)
         impulse = np.zeros(2)
         if contacts:
             rhs, impulse = self._contact(lhs, rhs, jx, jy, contacts)
@@ -380,6 +418,9 @@ class PymunkChain(RodEngine):
     """Planar rigid-link chain in pymunk: rotary springs EI/l, capsule links, box obstacles."""
 
     requires = ("pymunk",)
+    # each finger the same chain at its placement, free bodies as dynamic bodies, one coupled contact solve
+    # (Grasp); a finger or body out of the x–z plane is refused in build() with the reason
+    models_several_fingers = models_free_bodies = True
     # the link segments take finger.collision_radius; a point load is apply_force_at_world_point on its link
     why_not = {"models_out_of_plane_gravity": "pymunk is 2-D: gravity along y would bend the finger out of the x–z plane"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
@@ -423,6 +464,10 @@ class PymunkChain(RodEngine):
 
         self._pm = pymunk
         st, sc = self.settings, self.scenario
+        self.grasp = None
+        if sc.fingers or sc.bodies:
+            self.grasp = Grasp(self)
+            return
         self.u = Units(st["length_unit"], st["mass_unit"], st["time_unit"])
         self.n, self.link = st["n_links"], sc.finger.length / st["n_links"]
         self.dt_s = self.fitted_step(st["dt"])  # output times fall on steps
@@ -451,46 +496,52 @@ class PymunkChain(RodEngine):
         space.iterations = self.settings["iterations"]  # pivots only: pymunk detects contacts but JointSpace resolves them
         return space
 
-    def _chain(self) -> list:
-        """Bodies, capsule shapes, pivots and rotary springs from the clamp to the tip."""
+    def _chain(self, placement: Placement = SINGLE, group: int = 1) -> list:
+        """Bodies, capsule shapes, pivots and rotary springs from the clamp to the tip, the chain lying
+        straight at `placement`; its shapes in collision `group` (a finger's links never touch each other)."""
         pm, u, f = self._pm, self.u, self.scenario.finger
         chain = physics.staggered_chain(f.length, self.n)
         self.lengths, self.starts = chain.lengths, chain.joints  # links (the tip's a half link), joint arclengths [m]
+        self.placement = placement
         k = f.bending_stiffness / self.link / u.torque
         bodies, parent = [], self.space.static_body
-        self._clamp_shape(parent)
+        self.clamp_shape = self._clamp_shape(parent, placement, group)
         for s0, ln in zip(self.starts, self.lengths):
-            body = self._link_body(s0, ln)
-            pivot = pm.PivotJoint(parent, body, (s0 / u.L, 0.0))
+            body = self._link_body(s0, ln, placement, group)
+            pivot = pm.PivotJoint(parent, body, placement.point(s0 / u.L))
             pivot.error_bias = u.bias(self.settings["correction_time"])
-            spring = pm.DampedRotarySpring(parent, body, 0.0, k, 0.0)  # damping: JointSpace
+            # Chipmunk's relative angle is parent's minus child's: the clamp holds the first link along the placement
+            rest = 0.0 - placement.angle if parent is self.space.static_body else 0.0
+            spring = pm.DampedRotarySpring(parent, body, rest, k, 0.0)  # damping: JointSpace
             self.space.add(pivot, spring)
             bodies.append(body)
             parent = body
         return bodies
 
-    def _link_body(self, s0: float, length: float):
-        """One moving link [s0, s0 + length] [m] lying straight along +x, with its capsule shape."""
+    def _link_body(self, s0: float, length: float, placement: Placement, group: int):
+        """One moving link [s0, s0 + length] [m] lying straight along the placement, with its capsule shape."""
         pm, u, f = self._pm, self.u, self.scenario.finger
         mass = f.mass_per_length * length / u.M
         body = pm.Body(mass, pm.moment_for_box(mass, (length / u.L, f.thickness / u.L)))
-        body.position = ((s0 + length / 2) / u.L, 0.0)
+        body.position = placement.point((s0 + length / 2) / u.L)
+        body.angle = placement.angle
         half = length / 2 / u.L
         shape = pm.Segment(body, (-half, 0.0), (half, 0.0), f.collision_radius / u.L)
-        self._finger_shape(shape)
+        self._finger_shape(shape, group)
         self.space.add(body, shape)
         return body
 
-    def _clamp_shape(self, static) -> None:
+    def _clamp_shape(self, static, placement: Placement, group: int):
         """The clamped half link [0, l/2] as a static capsule (it can touch an obstacle too)."""
         u, f = self.u, self.scenario.finger
-        shape = self._pm.Segment(static, (0.0, 0.0), (self.link / 2 / u.L, 0.0), f.collision_radius / u.L)
-        self._finger_shape(shape)
+        shape = self._pm.Segment(static, placement.point(0.0), placement.point(self.link / 2 / u.L), f.collision_radius / u.L)
+        self._finger_shape(shape, group)
         self.space.add(shape)
+        return shape
 
-    def _finger_shape(self, shape) -> None:
-        # one group: links of the finger never collide with each other
-        shape.filter = self._pm.ShapeFilter(group=1)
+    def _finger_shape(self, shape, group: int) -> None:
+        # one group per finger: links of a finger never collide with each other
+        shape.filter = self._pm.ShapeFilter(group=group)
         shape.collision_type, shape.friction, shape.elasticity = FINGER, 1.0, 0.0
 
     def _obstacles(self) -> None:
@@ -515,9 +566,7 @@ class PymunkChain(RodEngine):
             self.space.gravity = (g[0] * u.T**2 / u.L, g[2] * u.T**2 / u.L)
             self.notes.append("air: drag and added mass below 1 % of the finger's loads, left out")
             return
-        self.weight = np.array([weight[0], weight[2]])[None, :] * self.lengths[:, None] / u.force
-        self.drag_k = physics.drag_factor(sc)  # [kg/m^2]
-        self.ma_links = physics.added_mass_per_length(sc) * self.lengths / u.M  # pymunk mass units
+        self._link_weights()
         self.fluid_links = np.vstack([self.lengths / 2, self.weight.T, self.ma_links, self.lengths / u.L])
         self.fluid_scale = np.array([self.drag_k, u.L, u.T, u.force, u.torque, 0.0])  # the last: this step's moment
         self.gauss = np.array(GAUSS)
@@ -525,6 +574,15 @@ class PymunkChain(RodEngine):
         self.notes.append("weight minus buoyancy and quadratic normal drag (3-point Gauss per link) as "
                           "per-link forces; added mass normal to the strip, implicit in joint space, "
                           "its velocity terms (convective normal acceleration, gyroscopic, Munk) as forces")
+
+    def _link_weights(self) -> None:
+        """Per-link weight minus buoyancy (n, 2) [pymunk force units], the drag factor [kg/m^2] and the
+        links' added mass [pymunk mass units]."""
+        sc, u = self.scenario, self.u
+        weight = physics.net_weight_per_length(sc)
+        self.weight = np.array([weight[0], weight[2]])[None, :] * self.lengths[:, None] / u.force
+        self.drag_k = physics.drag_factor(sc)  # [kg/m^2]
+        self.ma_links = physics.added_mass_per_length(sc) * self.lengths / u.M  # pymunk mass units
 
     def _point_loads(self) -> list:
         """Per [[loads]] force: its link body, its point in the link's frame (pymunk units), schedule,
@@ -561,7 +619,7 @@ class PymunkChain(RodEngine):
         from scipy.linalg import eigh
 
         zeros = np.zeros(self.n)
-        x = np.array([b.position.x for b in self.bodies])
+        x = (self.starts + self.lengths / 2) / self.u.L  # the links' centres on the straight chain, laid along +x
         lhs = self.joints.mass_matrix(x, zeros, zeros)[0]
         stiffness = np.eye(self.n) * f.bending_stiffness / self.link / self.u.torque
         omega_max = math.sqrt(eigh(stiffness, lhs, eigvals_only=True)[-1]) / self.u.T  # [rad/s]
@@ -592,7 +650,7 @@ class PymunkChain(RodEngine):
         self.out_vel.set_float_buf(self.vel_out)
         self.out_load.set_float_buf(self.loads)
         self.half_u = self.lengths / 2 / self.u.L
-        self.clamp_pivot = np.array([self.link / 2 / self.u.L, 0.0])
+        self.clamp_pivot = np.array(self.placement.point(self.link / 2 / self.u.L))
         self.state = np.zeros((self.n, 6))
         self.state[:, 0] = [b.position.x for b in self.bodies]
         # int arrays: for numba and fancy indexing
@@ -617,6 +675,74 @@ class PymunkChain(RodEngine):
             raise RuntimeError("unexpected pymunk body iteration order")
         return rows
 
+    # ------------------------------------------------------------------ one finger of a Grasp
+
+    def place(self, pm, space, placement: Placement, group: int) -> None:
+        """Build this finger (self.scenario: the finger alone, world frame) in the shared `space` at
+        `placement`: the single finger's links, springs, joint space and per-link loads, stepped by a
+        Grasp through `link_loads`, `read_links` and `write_links` (several chains share the space, so
+        their states go through the bodies' attributes, not the batch API)."""
+        st, sc = self.settings, self.scenario
+        self._pm, self.space, self.grasp = pm, space, None
+        self.u = Units(st["length_unit"], st["mass_unit"], st["time_unit"])
+        self.n, self.link = st["n_links"], sc.finger.length / st["n_links"]
+        self.dt_s = fit_step(st["dt"], sc.simulation.output_interval)
+        self.actuation = actuation.Actuation(sc)
+        self.bodies = self._chain(placement, group)
+        self.fluid = sc.fluid_loads_matter
+        self._link_weights()
+        self.point_loads = self._point_loads()
+        self.joints = self._joint_space()
+        self._check_stability()
+        self.half_u = self.lengths / 2 / self.u.L
+        self.clamp_pivot = np.array(placement.point(self.link / 2 / self.u.L))
+        self.state = np.zeros((self.n, 6))
+        self.read_links()
+        self._impulse, self._window = np.zeros(2), 0.0
+        self.on_bodies = np.zeros((2, 2))  # this advance's impulse on the bodies: normal part, friction part
+
+    def tip_angle(self) -> float:
+        """The tip's angle from the chain's direction, positive toward its curl [rad]."""
+        return self.placement.bend * (self.state[-1, 2] - self.placement.angle)
+
+    def link_loads(self, t: float) -> None:
+        """This step's loads on the links (pymunk units, as the single finger's): the actuator couple on
+        the tip, weight minus buoyancy, in a dense medium drag and the added mass' velocity terms, and
+        the point loads."""
+        s = self.state
+        force, torque = self.weight.copy(), np.zeros(self.n)
+        if self.fluid:
+            normal = np.column_stack([-np.sin(s[:, 2]), np.cos(s[:, 2])])
+            drag, couple = self._drag(s[:, 3:5], s[:, 5], normal)
+            extra, munk = self._added_mass_rates(s[:, 3:5], s[:, 5], s[:, 2], normal)
+            force, torque = force + drag + extra, torque + couple + munk
+        torque[-1] += self.placement.bend * self.actuation.moment(t, self.tip_angle()) / self.u.torque
+        for body, f, tq in zip(self.bodies, force, torque):
+            body.force, body.torque = (float(f[0]), float(f[1])), float(tq)
+        for body, local, ramp, (dx, dz), follower in self.point_loads:
+            f = ramp(t) / self.u.force
+            if f:
+                if follower:
+                    c, sn = math.cos(body.angle), math.sin(body.angle)
+                    dx, dz = c * dx - sn * dz, sn * dx + c * dz
+                body.apply_force_at_world_point((f * dx, f * dz), body.local_to_world(local))
+
+    def read_links(self) -> None:
+        """self.state (x, y, angle, vx, vy, omega per link, pymunk units) from the links, pivots closed."""
+        s = self.state
+        for k, body in enumerate(self.bodies):
+            (x, y), (vx, vy) = body.position, body.velocity
+            s[k] = (x, y, body.angle, vx, vy, body.angular_velocity)
+        self._close_pivots()
+
+    def write_links(self, px, py, qd) -> None:
+        """The links' closed positions and the velocities of joint rates qd (n,) back into pymunk."""
+        s = self.state
+        self.joints.qd = qd
+        s[:, 3], s[:, 4], s[:, 5] = px @ qd, py @ qd, np.cumsum(qd)
+        for k, body in enumerate(self.bodies):
+            body.position, body.velocity, body.angular_velocity = (s[k, 0], s[k, 1]), (s[k, 3], s[k, 4]), s[k, 5]
+
     # ------------------------------------------------------------------ stepping
 
     def _pre_solve(self, arbiter, space, data) -> None:
@@ -631,6 +757,8 @@ class PymunkChain(RodEngine):
                                   arbiter.friction))
 
     def advance(self, t_s: float) -> None:
+        if self.grasp is not None:
+            return self.grasp.advance(t_s)
         n_steps = int(round((t_s - self.t) / self.dt_s))
         self._impulse[:], self._window = 0.0, n_steps * self.dt_s
         step, dt_u, tip = self.space.step, self.dt_s / self.u.T, self.bodies[-1]
@@ -750,17 +878,25 @@ class PymunkChain(RodEngine):
     # ------------------------------------------------------------------ output
 
     def observe(self) -> Observation:
-        u = self.u
+        if self.grasp is not None:
+            return self.grasp.observe()
+        force = self._contact_force() if self.scenario.obstacles else None
+        return self._centreline(force)
+
+    def _centreline(self, force) -> Observation:
+        """This chain's centreline, tip angle (from its direction, positive toward its curl) and joint
+        curvature, world (x, z) [m], with the contact force `force` [N]."""
+        u, placement = self.u, self.placement
         pos = np.array([tuple(b.position) for b in self.bodies]) * u.L
         angle = np.array([b.angle for b in self.bodies])
         tangent = np.column_stack([np.cos(angle), np.sin(angle)])
         starts = pos - tangent * (self.lengths[:, None] / 2)
         tip = pos[-1] + tangent[-1] * self.lengths[-1] / 2
-        pts = np.vstack([[0.0, 0.0], starts, tip])
+        pts = np.vstack([np.multiply(placement.origin, u.L), starts, tip])
         s = np.concatenate([[0.0], self.starts, [self.scenario.finger.length]])
-        force = self._contact_force() if self.scenario.obstacles else None
-        kappa = -np.diff(np.concatenate([[0.0], angle])) / self.link  # joint angle / spring length [1/m]
-        return Observation(s, pts[:, 0], pts[:, 1], float(-angle[-1]), force, self.starts.copy(), kappa)
+        turned = placement.bend * (angle - placement.angle)  # toward the curl (-angle for the single finger)
+        kappa = placement.bend * np.diff(np.concatenate([[placement.angle], angle])) / self.link  # joint angle / spring length [1/m]
+        return Observation(s, pts[:, 0], pts[:, 1], float(turned[-1]), force, self.starts.copy(), kappa)
 
     def _contact_force(self) -> np.ndarray:
         """Mean force of the finger on the obstacles over the last advance() [N], world (x, y, z): the
@@ -780,3 +916,295 @@ class PymunkChain(RodEngine):
         import functools
 
         return functools.partial(self.space.step, 1e-5 / self.u.T)
+
+
+# ----------------------------------------------------------------------------- several fingers, free bodies
+
+
+def finger_alone(scenario, index: int):
+    """Finger `index` of `Scenario.all_fingers` as a single-finger scenario in the world frame: its own
+    finger and actuator, the depth of its clamp; the obstacles, bodies and other fingers left to the Grasp
+    (the single [finger] keeps its point loads)."""
+    from dataclasses import replace
+
+    placed, env = scenario.all_fingers[index], scenario.environment
+    return replace(scenario, finger=placed.finger, actuator=placed.actuator, obstacles=(), fingers=(), bodies=(),
+                   environment=replace(env, depth=env.depth - placed.base[2]), backends={})
+
+
+def planar_problem(scenario) -> str | None:
+    """Why the fingers and bodies do not all move in the plane y = 0 (pymunk is 2-D), or None."""
+    scale = 1e-9 * scenario.finger.length
+    for i, f in enumerate(scenario.fingers):
+        if abs(f.direction[1]) > 1e-9 or abs(f.curl[1]) > 1e-9:
+            return f"fingers[{i}] bends out of the x–z plane (its direction or curl has a y component)"
+        if abs(f.base[1]) > scale:
+            return f"fingers[{i}]'s clamp is at y = {f.base[1]:g} m, off the plane y = 0 of the planar model"
+    for i, b in enumerate(scenario.bodies):
+        if abs(b.position[1]) > scale:
+            return f"bodies[{i}] is centred at y = {b.position[1]:g} m, off the plane y = 0 of the planar model"
+        if body_section(b) is None:
+            return (f"bodies[{i}] (a {b.shape}) is turned so that its section in the x–z plane changes as it moves: "
+                    "a planar motion needs a box with an edge along y, or a cylinder with its axis along y")
+    return None
+
+
+def body_section(body) -> tuple | None:
+    """The body's section in the x–z plane at t = 0: ("circle", radius [m]) or ("poly", corners (4, 2)
+    [m] from its centre, counter-clockwise in (x, z)); None where it is not planar (no edge or axis along y)."""
+    rotation = solids.rotation_matrix(body.rotation)
+    along_y = [k for k in range(3) if abs(abs(rotation[1, k]) - 1) <= 1e-9]
+    if body.shape == "sphere":
+        return ("circle", body.size[0] / 2)
+    if body.shape == "cylinder":
+        return ("circle", body.size[0] / 2) if along_y == [2] else None
+    if not along_y:
+        return None
+    (a, b) = [k for k in range(3) if k != along_y[0]]
+    ea, eb = rotation[[0, 2], a] * body.size[a] / 2, rotation[[0, 2], b] * body.size[b] / 2
+    corners = np.array([ea + eb, -ea + eb, -ea - eb, ea - eb])
+    (ux, uz), (wx, wz) = corners[1] - corners[0], corners[2] - corners[0]
+    return ("poly", corners if ux * wz - uz * wx > 0 else corners[::-1])
+
+
+class Grasp:
+    """Placed fingers ([[fingers]]) and free bodies ([[bodies]]) in one pymunk space (issue 30).
+
+    Each finger is the single finger's chain: a PymunkChain of that finger alone (`finger_alone`),
+    built at its Placement with its links in a collision group of their own. Each body is a dynamic
+    pymunk body, its section in the x–z plane (`body_section`). On the bodies, as on the links,
+    trhbench applies gravity less buoyancy, the support (an upward force of `Body.support_share`
+    times the net weight, at mid-step), and in a dense medium quadratic drag
+    (`trhbench.physics.bodies.drag`) and the added mass of translation (implicit, as the links').
+    After each Chipmunk step one Signorini–Coulomb solve (projected Gauss–Seidel, `_pgs`) couples
+    every finger's joint space, the bodies' rigid motion and the obstacles through the step's
+    contacts: finger on obstacle (its friction), finger on body (the body's friction) and finger on
+    finger (frictionless). Bodies meet obstacles and each other through Chipmunk's own solver.
+    """
+
+    def __init__(self, backend: "PymunkChain"):
+        sc, st, pm = backend.scenario, backend.settings, backend._pm
+        problem = planar_problem(sc)
+        if problem:
+            raise Unsupported(f"{problem} (pymunk is 2-D)")
+        self.backend, self.scenario, self.pm = backend, sc, pm
+        self.u = backend.u = Units(st["length_unit"], st["mass_unit"], st["time_unit"])
+        self.dt_s = backend.fitted_step(st["dt"])
+        self.space = backend.space = backend._space()
+        # the bodies meet obstacles and each other through Chipmunk's solver: its tolerances from the physical settings
+        self.space.collision_slop = st["collision_slop"] / self.u.L
+        self.space.collision_bias = self.u.bias(st["correction_time"])
+        self.chains = []
+        for i, placed in enumerate(sc.all_fingers):
+            chain = type(backend)(finger_alone(sc, i), st)
+            chain.place(pm, self.space, Placement.of(placed, self.u.L), group=i + 1)
+            backend.notes += [n for n in chain.notes if n not in backend.notes]
+            self.chains.append(chain)
+        backend._obstacles()
+        self.fluid = sc.fluid_loads_matter
+        self._bodies()
+        self.offsets = np.cumsum([0] + [c.n for c in self.chains] + [3] * len(self.bodies))  # dofs of each part
+        self.link_of = {shape: (i, k) for i, c in enumerate(self.chains) for k, b in enumerate(c.bodies) for shape in b.shapes}
+        self.link_of.update({c.clamp_shape: (i, None) for i, c in enumerate(self.chains)})
+        self.body_of = {shape: j for j, b in enumerate(self.bodies) for shape in b.shapes}
+        self.contacts, self.t, self.window = [], 0.0, 0.0
+        for other in (OBSTACLE, BODY, FINGER):
+            self.space.on_collision(FINGER, other, pre_solve=self._pre_solve)
+        chain = self.chains[0]
+        self.slop, self.bias = chain.joints.slop, chain.joints.bias
+        backend.note_adapter_physics(
+            "Kelvin–Voigt damping, added mass and every contact of the fingers (one joint-space solve coupling the "
+            "fingers, bodies and obstacles after each Chipmunk step), weight, buoyancy, the bodies' support"
+            + (", drag" if self.fluid else ""))
+        if not self.fluid:
+            backend.notes.append("air: drag and added mass below 1 % of the loads, left out (fingers and bodies)")
+        if len(self.chains) > 1:
+            backend.notes.append("fingers touch each other without friction (the spec gives no finger-finger friction)")
+
+    # ------------------------------------------------------------------ construction
+
+    def _bodies(self) -> None:
+        """The free bodies as pymunk bodies with their x–z sections; their net weight [N] and added mass."""
+        pm, u, sc = self.pm, self.u, self.scenario
+        self.bodies, self.net_weight, self.added, self.rest = [], [], [], []
+        for spec_body in sc.bodies:
+            kind, section = body_section(spec_body)
+            m = spec_body.mass / u.M
+            if kind == "circle":
+                r = section / u.L
+                share = 0.4 if spec_body.shape == "sphere" else 0.5  # I = share m r^2 about y
+                body = pm.Body(m, share * m * r * r)
+                shape = pm.Circle(body, r)
+            else:
+                corners = [tuple(c / u.L) for c in section]
+                body = pm.Body(m, pm.moment_for_poly(m, corners))
+                shape = pm.Poly(body, corners)
+            body.position = (spec_body.position[0] / u.L, spec_body.position[2] / u.L)
+            shape.collision_type, shape.friction, shape.elasticity = BODY, spec_body.friction, 0.0
+            self.space.add(body, shape)
+            self.bodies.append(body)
+            self.net_weight.append(solids.net_weight(spec_body, sc))
+            self.added.append(solids.added_mass(spec_body, sc) / u.M if self.fluid else 0.0)
+            self.rest.append(np.zeros(3))  # (vx, vy, omega) after the last step [pymunk units]
+
+    # ------------------------------------------------------------------ stepping
+
+    def advance(self, t_s: float) -> None:
+        n_steps = int(round((t_s - self.t) / self.dt_s))
+        self.window = n_steps * self.dt_s
+        for chain in self.chains:
+            chain._impulse[:], chain.on_bodies[:], chain._window = 0.0, 0.0, self.window
+        step, dt_u, t, clock, spent = self.space.step, self.dt_s / self.u.T, self.t, time.perf_counter, 0.0
+        for _ in range(n_steps):
+            for chain in self.chains:
+                chain.link_loads(t)
+            self._body_loads(t + self.dt_s / 2)  # the support's ramp at mid-step: its impulse is exact
+            self.contacts.clear()
+            t0 = clock()
+            step(dt_u)
+            spent += clock() - t0  # Chipmunk's step (with the contact-collecting callback); the solve is adapter
+            self._correct()
+            t += self.dt_s
+        self.backend.engine.s += spent
+        self.backend.steps += n_steps
+        self.t = t_s
+
+    def _body_loads(self, t: float) -> None:
+        """Net weight less the support's share at time t [s], and drag in a dense medium, on each body."""
+        u = self.u
+        for spec_body, body, weight in zip(self.scenario.bodies, self.bodies, self.net_weight):
+            force = weight * (1.0 - spec_body.support_share(t))
+            if self.fluid:
+                v = np.array([body.velocity.x, 0.0, body.velocity.y]) * (u.L / u.T)
+                force = force + solids.drag(spec_body, self.scenario, v, self._rotation(spec_body, body))
+            body.force = (float(force[0]) / u.force, float(force[2]) / u.force)
+
+    def _rotation(self, spec_body, body) -> np.ndarray:
+        """The body's rotation matrix now: pymunk's angle (counter-clockwise in (x, z)) is a turn of -angle about +y."""
+        return solids.rotation_matrix((0.0, -body.angle, 0.0)) @ solids.rotation_matrix(spec_body.rotation)
+
+    def _pre_solve(self, arbiter, space, data) -> None:
+        """Collect this step's contact points of a finger; pymunk applies no impulse itself."""
+        arbiter.process_collision = False
+        a, b = arbiter.shapes
+        cps = arbiter.contact_point_set
+        mu = 0.0 if b in self.link_of else arbiter.friction  # Chipmunk multiplies frictions: the finger's is 1
+        for p in cps.points:
+            self.contacts.append((self._side(a), self._side(b), (p.point_a.x, p.point_a.y), (p.point_b.x, p.point_b.y),
+                                  (cps.normal.x, cps.normal.y), p.distance, mu))
+
+    def _side(self, shape) -> tuple:
+        """("link", chain, link or None for the clamp), ("body", index) or ("obstacle",)."""
+        if shape in self.link_of:
+            return ("link", *self.link_of[shape])
+        return ("body", self.body_of[shape]) if shape in self.body_of else ("obstacle",)
+
+    def _correct(self) -> None:
+        """Damping, added mass and the step's contacts for every finger and body, solved together."""
+        systems, free = [], []
+        for chain in self.chains:
+            chain.read_links()
+            s = chain.state
+            lhs, rhs, rows, joints = chain.joints.free(s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], s[:, 5])
+            systems.append((lhs, rows, joints))
+            free.append(chain.joints.posv(lhs, rhs)[1])
+        masses = []
+        for body, added, rest in zip(self.bodies, self.added, self.rest):
+            m = body.mass
+            v = np.array([body.velocity.x, body.velocity.y])
+            free.append(np.append((m * v + added * rest[:2]) / (m + added), body.angular_velocity))
+            masses.append(np.array([m + added, m + added, body.moment]))
+        v = np.concatenate(free)
+        if self.contacts:
+            v = v + self._contact_response(systems, masses, v)
+        self._write(systems, v)
+
+    def _write(self, systems, v) -> None:
+        for chain, (lhs, (px, py), joints), lo, hi in zip(self.chains, systems, self.offsets[:-1], self.offsets[1:]):
+            chain.write_links(px, py, v[lo:hi].copy())
+        for j, body in enumerate(self.bodies):
+            lo = self.offsets[len(self.chains) + j]
+            body.velocity, body.angular_velocity = (v[lo], v[lo + 1]), v[lo + 2]
+            self.rest[j] = v[lo:lo + 3].copy()
+
+    def _contact_response(self, systems, masses, v_free) -> np.ndarray:
+        """The velocity change of the contact impulses (dofs,), by projected Gauss–Seidel on the
+        coupled Delassus matrix; the impulses are added to each finger's tallies."""
+        from scipy.linalg import cho_factor, cho_solve
+
+        g, target, mu = self._rows(systems)
+        response = np.zeros_like(g.T)
+        n_chains = len(self.chains)
+        for i, (lhs, _, _) in enumerate(systems):
+            lo, hi = self.offsets[i], self.offsets[i + 1]
+            if np.any(g[:, lo:hi]):
+                response[lo:hi] = cho_solve(cho_factor(lhs, lower=True), g[:, lo:hi].T)
+        for j, mass in enumerate(masses):
+            lo = self.offsets[n_chains + j]
+            response[lo:lo + 3] = g[:, lo:lo + 3].T / mass[:, None]
+        lam = _pgs(g @ response, g @ v_free, target, mu if np.any(mu > 0) else None)
+        self._tally(lam, mu)
+        return response @ lam
+
+    def _rows(self, systems):
+        """Contact rows over every dof: each contact's normal (separation velocity, >= the push-out
+        target), then, where any has friction, each one's tangent; the targets and frictions."""
+        dofs, m = self.offsets[-1], len(self.contacts)
+        frictional = any(c[6] > 0 for c in self.contacts)
+        g = np.zeros((2 * m if frictional else m, dofs))
+        target, mu = np.zeros(g.shape[0]), np.array([c[6] for c in self.contacts])
+        for c, (side_a, side_b, pa, pb, (nx, ny), dist, _) in enumerate(self.contacts):
+            self._along(g[c], side_a, pa, (-nx, -ny), systems)  # the finger a moving away from b
+            self._along(g[c], side_b, pb, (nx, ny), systems)
+            target[c] = max(0.0, -(dist + self.slop)) * self.bias / (self.dt_s / self.u.T)
+            if frictional:
+                self._along(g[m + c], side_a, pa, (-ny, nx), systems)  # slip of a against b along t = (-ny, nx)
+                self._along(g[m + c], side_b, pb, (ny, -nx), systems)
+        return g, target, mu
+
+    def _along(self, row, side, point, d, systems) -> None:
+        """Add to `row` the velocity of `point` of `side` along direction d per dof."""
+        px, py = point
+        if side[0] == "link" and side[2] is not None:
+            i, k = side[1], side[2]
+            jx, jy = systems[i][2]
+            lo = self.offsets[i]
+            row[lo:lo + k + 1] += -d[0] * (py - jy[: k + 1]) + d[1] * (px - jx[: k + 1])  # joints that move it
+        elif side[0] == "body":
+            body = self.bodies[side[1]]
+            lo = self.offsets[len(self.chains) + side[1]]
+            cx, cy = body.position
+            row[lo:lo + 3] += (d[0], d[1], -d[0] * (py - cy) + d[1] * (px - cx))
+
+    def _tally(self, lam, mu) -> None:
+        """Each finger's impulses: on the obstacles (net), on the bodies (normal part, friction part)."""
+        m = len(self.contacts)
+        for c, (side_a, side_b, _, _, (nx, ny), _, _) in enumerate(self.contacts):
+            normal = lam[c] * np.array([nx, ny])
+            friction = -lam[m + c] * np.array([-ny, nx]) if lam.size > m else np.zeros(2)
+            chain = self.chains[side_a[1]]
+            if side_b[0] == "obstacle":
+                chain._impulse += normal + friction
+            elif side_b[0] == "body":
+                chain.on_bodies += (normal, friction)
+
+    # ------------------------------------------------------------------ output
+
+    def observe(self) -> Observation:
+        obstacles = bool(self.scenario.obstacles)
+        fingers, first = [], None
+        scale = self.u.M * self.u.L / self.u.T / self.window if self.window > 0 else 0.0  # impulse -> mean force [N]
+        for chain in self.chains:
+            obs = chain._centreline(chain._contact_force() if obstacles else None)
+            first = first or obs
+            normal, friction = (np.array([f[0], 0.0, f[1]]) * scale for f in chain.on_bodies)
+            fingers.append(FingerState(obs.s_m, obs.x_m, obs.z_m, obs.tip_angle_rad, normal, friction))
+        from scipy.spatial.transform import Rotation
+
+        u, bodies = self.u, []
+        for spec_body, body in zip(self.scenario.bodies, self.bodies):
+            turn = Rotation.from_matrix(self._rotation(spec_body, body)).as_rotvec()
+            bodies.append(BodyState(np.array([body.position.x, 0.0, body.position.y]) * u.L, turn,
+                                    np.array([body.velocity.x, 0.0, body.velocity.y]) * (u.L / u.T)))
+        first.fingers, first.bodies = fingers, bodies
+        return first

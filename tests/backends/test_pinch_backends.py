@@ -1,0 +1,123 @@
+"""The two-finger pinch (issue 30) on the engines that take it: the quasi-static backend is the pinch
+reference, to its last digits; pymunk's fingers (the single finger's chain at each placement) and
+free box against it within measured bounds, its held weight closing the box's force balance frame by
+frame, and planar scenes only."""
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from trhbench import reference, spec
+from trhbench.backends.base import Unsupported
+from trhbench.metrics import grasp, registry
+from trhbench.physics import bodies as solids
+from trhbench.reference import Reference
+from trhbench.run.simulate import simulate
+from trhbench.testing.scenarios import make
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def scored(scenario, backend: str, **kwargs):
+    """The trace and its registry metrics against the scenario's own reference."""
+    trace = simulate(scenario, backend, **kwargs)
+    return trace, registry.compute(scenario, trace.frames, trace.timing(), Reference(reference.static(scenario)))
+
+
+def held_first(name: str) -> spec.Scenario:
+    """A shipped pinch with a 0.6 s hold before the support goes (removed at 1.2 s, run to 2 s): the
+    fingers have come to rest when the weight comes on, as the quasi-static reference has them."""
+    text = (spec.SCENARIO_DIR / f"{name}.toml").read_text()
+    text = text.replace('support_removed_at = "0.6 s"', 'support_removed_at = "1.2 s"').replace('duration = "1.2 s"', 'duration = "2.0 s"')
+    return spec.from_dict(tomllib.loads(text))
+
+
+@pytest.mark.parametrize("name", ["pinch_box", "pinch_sample_underwater"])
+def test_the_quasi_static_backend_is_the_pinch_reference(name):
+    sc = spec.load(name)
+    ref = reference.static(sc)["pinch"]
+    _, m = scored(sc, "analytic")
+    assert m["held"] is ref["held"] is True and m["drop_time_s"] is None
+    assert m["tip_angle_deg"] == pytest.approx(ref["tip_angle_deg"], abs=1e-9)
+    assert m["body_drop_m"] == pytest.approx(ref["drop_m"], abs=1e-12)  # the same load path, stepped at 10 ms
+    assert m["finger_normal_force_n"] == pytest.approx(ref["normal_force_n"], rel=1e-9)
+    assert m["finger_tangential_force_n"] == pytest.approx(ref["tangential_force_n"], rel=1e-9)
+
+
+def test_the_quasi_static_backend_refuses_other_scenes_with_the_references_reason():
+    body = "[[bodies]]\nshape = 'sphere'\nsize = ['20 mm']\nmass = '5 g'\nposition = [0.05, 0, -0.05]\n"
+    finger = "[[fingers]]\nbase = [0, 0, 0.05]\ndirection = [1, 0, 0]\ncurl = [0, 0, -1]\n"
+    with pytest.raises(Unsupported, match="the pinch reference is two fingers on one body"):
+        simulate(make("[actuator]\npressure = '10 kPa'\n" + finger + body), "analytic")
+
+
+@pytest.fixture(scope="module")
+def pymunk_pinch():
+    pytest.importorskip("pymunk")
+    return {name: scored(spec.load(name), "pymunk") for name in ("pinch_box", "pinch_sample_underwater")}
+
+
+# measured at the defaults (n_links 20, dt 2 ms), air / water: tip -0.059 % / -0.044 %, N +0.059 % / +0.067 %,
+# T 5e-10 % / -2e-5 % (the friction carries half the net weight, to the PGS's tolerance)
+@pytest.mark.parametrize("name", ["pinch_box", "pinch_sample_underwater"])
+def test_pymunk_holds_the_box_with_the_references_forces(pymunk_pinch, name):
+    trace, m = pymunk_pinch[name]
+    assert m["held"] is True and m["not_settled"] is None
+    assert abs(m["tip_angle_error_pct"]) < 0.2
+    assert abs(m["finger_normal_force_error_pct"]) < 0.2
+    assert abs(m["finger_tangential_force_error_pct"]) < 0.01
+    left, right = trace.final["fingers"]
+    assert left["tip_angle_rad"] == pytest.approx(right["tip_angle_rad"], abs=1e-9)  # mirrored, as they are built
+    for key in ("normal_force_n", "tangential_force_n"):  # mirror images across x = 0
+        assert np.allclose(left[key], np.asarray(right[key]) * [-1, 1, 1], atol=1e-9)
+
+
+def test_pymunk_drops_the_box_as_far_as_the_reference_once_the_fingers_are_at_rest():
+    """The shipped pinches take the support away as the pressure ramp ends, when pymunk's damped fingers
+    are still 1.0 deg (air) and 2.6 deg (water) short of the quasi-static ones and close on: their drop
+    mixes that closing with the sag (0.225 mm against 0.412 mm; -0.425 mm against 0.038 mm). After a hold
+    the drop is the sag: measured +0.8 % (air) and +0.7 % (water) of the reference's."""
+    pytest.importorskip("pymunk")
+    for name in ("pinch_box", "pinch_sample_underwater"):
+        sc = held_first(name)
+        trace = simulate(sc, "pymunk")
+        drop, ref = grasp.drop_series(trace.frames, sc)[-1], reference.static(sc)["pinch"]["drop_m"]
+        assert drop == pytest.approx(ref, rel=0.03), name
+
+
+@pytest.mark.parametrize("name", ["pinch_box", "pinch_sample_underwater"])
+def test_pymunk_closes_the_boxs_force_balance_frame_by_frame(pymunk_pinch, name):
+    """(m + m_a) dv/dt = the fingers' forces + net weight (1 - support share) + drag, over every output
+    interval, from the frames alone: to rounding in air; in water to 0.73 % of the net weight
+    (measured; drag read at the frames' velocities, the engine's every step)."""
+    trace, _ = pymunk_pinch[name]
+    sc = spec.load(name)
+    body = sc.bodies[0]
+    fluid = sc.fluid_loads_matter
+    mass = body.mass + (solids.added_mass(body, sc) if fluid else 0.0)
+    weight = solids.net_weight(body, sc)
+    t = trace.t_s
+    v = np.array([f["bodies"][0]["velocity_m_s"] for f in trace.frames])
+    push = np.array([np.sum([np.add(g["normal_force_n"], g["tangential_force_n"]) for g in f["fingers"]], axis=0)
+                     for f in trace.frames])
+    worst = 0.0
+    for k in range(len(t) - 1):
+        s = np.linspace(t[k], t[k + 1], 201)
+        share = np.trapezoid([body.support_share(x) for x in s], s) / (t[k + 1] - t[k])
+        drag = 0.5 * (solids.drag(body, sc, v[k]) + solids.drag(body, sc, v[k + 1])) if fluid else 0.0
+        residual = mass * (v[k + 1] - v[k]) / (t[k + 1] - t[k]) - (push[k + 1] + weight * (1 - share) + drag)
+        worst = max(worst, float(np.max(np.abs(residual))))
+    assert worst <= (0.02 if fluid else 1e-12) * np.linalg.norm(weight)
+
+
+def test_pymunk_refuses_a_finger_or_body_out_of_the_plane():
+    pytest.importorskip("pymunk")
+    body = "[[bodies]]\nshape = 'sphere'\nsize = ['20 mm']\nmass = '5 g'\nposition = [0.05, {y}, -0.05]\n"
+    finger = "[[fingers]]\nbase = [0, 0, 0.05]\ndirection = [1, 0, 0]\ncurl = {curl}\n"
+    act = "[actuator]\npressure = '10 kPa'\n"
+    with pytest.raises(Unsupported, match=r"fingers\[0\] bends out of the x–z plane"):
+        simulate(make(act + finger.format(curl="[0, 1, 0]") + body.format(y=0)), "pymunk", until=0.01)
+    with pytest.raises(Unsupported, match=r"bodies\[0\] is centred at y = 0.005 m"):
+        simulate(make(act + finger.format(curl="[0, 0, -1]") + body.format(y=0.005)), "pymunk", until=0.01)
