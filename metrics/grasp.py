@@ -10,6 +10,7 @@ import numpy as np
 
 DROP_FRACTION = 0.1  # a body that moved this share of its size along gravity since its weight came on has left the grasp
 DROP_FLOOR_L = 1e-3  # [finger lengths] a reference drop below this (0.1 mm on 0.1 m) is at the level of contact tolerances
+SETTLE_BODY = 1e-3  # [of the body's size along gravity] half-range of its drop over the final window a body at rest may have
 
 
 def gravity_direction(scenario) -> np.ndarray | None:
@@ -32,10 +33,16 @@ def drop_series(frames: list[dict], scenario) -> np.ndarray | None:
     return (centre - at_onset) @ down
 
 
+def size_along_gravity(scenario) -> float | None:
+    """The first body's width along gravity in its initial pose [m], or None without gravity or bodies."""
+    down = gravity_direction(scenario)
+    return None if down is None or not scenario.bodies else scenario.bodies[0].extent_along(down)
+
+
 def drop_threshold(scenario) -> float | None:
     """How far along gravity [m] the first body may move and still count as held (DROP_FRACTION of its size)."""
-    down = gravity_direction(scenario)
-    return None if down is None or not scenario.bodies else DROP_FRACTION * scenario.bodies[0].extent_along(down)
+    size = size_along_gravity(scenario)
+    return None if size is None else DROP_FRACTION * size
 
 
 def held(frames: list[dict], scenario) -> bool | None:
@@ -59,6 +66,15 @@ def drop_time(frames: list[dict], scenario) -> float | None:
         return float(t[i])
     a, b = abs(drop[i - 1]), abs(drop[i])
     return float(t[i - 1] + (limit - a) / (b - a) * (t[i] - t[i - 1]))
+
+
+def window_motion(frames: list[dict], window: list[dict], scenario) -> float | None:
+    """Half-range of the first body's drop over the final `window` (frames of `frames`) [m], or None."""
+    drop = drop_series(frames, scenario)
+    if drop is None:
+        return None
+    start = window[0]["t_s"]
+    return float(np.ptp([d for f, d in zip(frames, drop) if f["t_s"] >= start - 1e-12]) / 2)
 
 
 def finger_force(frame: dict, part: str) -> float | None:

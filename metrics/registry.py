@@ -124,7 +124,18 @@ def _unsettled(ctx) -> str | None:
         creep = ctx.creep
         if creep is not None and abs(creep) > core.SETTLE_CREEP and ctx.scenario.frictional:
             why.append(f"friction creeps {creep:+.2g} %/s")
+    moving = _body_motion(ctx)
+    if moving is not None and moving > grasp.SETTLE_BODY * grasp.size_along_gravity(ctx.scenario):
+        why.append(f"body moves ±{1e3 * moving:.2g} mm")
     return ", ".join(why) or None
+
+
+def _body_motion(ctx) -> float | None:
+    """Half-range of the first body's drop over the final window [m] (None without bodies or gravity)."""
+    if not ctx.scenario.bodies:
+        return None
+    window = core.final_window(ctx.frames, _last_change(ctx.scenario))
+    return grasp.window_motion(ctx.frames, window, ctx.scenario)
 
 
 def _settled(fn):
@@ -307,8 +318,9 @@ _ALL = [
            "not drift, a regularised friction law creeps toward the frictionless state; beyond 1 %/s on a "
            "frictional obstacle the engine is not at rest", lambda ctx: ctx.creep, label="creep [%/s]"),
     Metric("not_settled", "text", FINAL, None, "{}", 0.0,
-           "why the final window is not at rest (the amplitudes over their bounds), else None; the "
-           "final-state readings of such a row are None, shown as 'not settled'", lambda ctx: ctx.unsettled),
+           "why the final window is not at rest (the amplitudes over their bounds; with [[bodies]] also the first "
+           "body's drop, above 0.1 % of its size along gravity), else None; the final-state readings of such a row "
+           "are None, shown as 'not settled'", lambda ctx: ctx.unsettled),
     Metric("traj_rms_error_pct", "%", SERIES, "lower", "{:.2f}", 0.1,
            "RMS over the output times of theta(t) - theta_ref(t) against the dynamic reference, over the "
            "largest |theta_ref| (the final angle for a monotone response, the start angle for a release)",

@@ -64,6 +64,7 @@ def test_a_dropped_body_and_the_time_it_had_fallen_a_tenth_of_its_size():
     # linear between 10 ms frames: a parabola's chord crosses early by up to g dt^2 / 8 over the speed, 0.5 ms here
     assert m["held"] is False and m["drop_time_s"] == pytest.approx(reached, abs=1e-3)
     assert m["body_drop_error_mm"] is None and m["body_drop_error_pct"] is None
+    assert m["not_settled"].startswith("body moves") and m["finger_normal_force_n"] is None  # not a final state
 
 
 def test_no_percentage_of_a_drop_below_a_tenth_of_a_millimetre():
