@@ -105,12 +105,16 @@ class PinchPath:
         except pinch.NoReference as exc:
             raise Unsupported(f"{exc}: the quasi-static backend is the pinch reference, which models no other "
                               "scene of [[fingers]] or [[bodies]]") from exc
-        self.path, self.points, self.notes = pinch.Path(self.pinch), points, notes
+        self.path, self.points, self.notes, self.t = pinch.Path(self.pinch), points, notes, 0.0
         body = self.pinch.body
         self.fall = solids.net_weight(body, scenario) / (body.mass + solids.added_mass(body, scenario))  # [m/s^2]
 
     def step(self, t_s: float) -> None:
         self.path.step(float(t_s))
+        self.t = float(t_s)  # the path stops at the fingers' meeting; the box falls on
+        if self.path.closed_at is not None and not any("meet" in n for n in self.notes):
+            self.notes.append(f"the fingers meet at t = {self.path.closed_at:.4g} s after the drop: the reference does "
+                              "not model finger on finger, so they are shown as they were then")
 
     def observe(self) -> Observation:
         snap = pinch.snapshot(self.path, self.points)
@@ -128,7 +132,7 @@ class PinchPath:
         path = self.path
         along = pinch.world_direction(self.pinch, self.pinch.along)
         at_drop = np.asarray(self.pinch.body.position, float) + path.box_shift * along
-        return at_drop + 0.5 * self.fall * max(0.0, path.t - path.dropped_at) ** 2
+        return at_drop + 0.5 * self.fall * max(0.0, self.t - path.dropped_at) ** 2
 
 
 class ConstantCurvatureLagrangian(Backend):

@@ -46,6 +46,26 @@ def test_the_quasi_static_backend_is_the_pinch_reference(name):
     assert m["finger_tangential_force_n"] == pytest.approx(ref["tangential_force_n"], rel=1e-9)
 
 
+def slippery() -> spec.Scenario:
+    """pinch_box at mu = 0.4: 2 mu N falls below the net weight as it comes on (the reference drops it at 0.890 s)."""
+    text = (spec.SCENARIO_DIR / "pinch_box.toml").read_text().replace("friction = 0.5", "friction = 0.4")
+    return spec.from_dict(tomllib.loads(text))
+
+
+def test_a_box_the_reference_drops_is_dropped_by_both_engines():
+    """The quasi-static box falls freely from the reference's slip: it has fallen 3 mm (a tenth of the cube)
+    sqrt(2 (3 mm - its sag at the slip) / g) later. pymunk's slides out under kinetic friction, 2 mu N
+    short of the weight by 3 %: measured 1.027 s."""
+    sc = slippery()
+    ref = reference.static(sc)["pinch"]
+    _, quasi = scored(sc, "analytic")
+    assert ref["held"] is quasi["held"] is False and quasi["not_settled"].startswith("body moves")
+    assert ref["dropped_at_s"] < quasi["drop_time_s"] < ref["dropped_at_s"] + (2 * 3e-3 / 9.81) ** 0.5
+    pytest.importorskip("pymunk")
+    _, engine = scored(sc, "pymunk")
+    assert engine["held"] is False and ref["dropped_at_s"] < engine["drop_time_s"] < 1.1
+
+
 def test_the_quasi_static_backend_refuses_other_scenes_with_the_references_reason():
     body = "[[bodies]]\nshape = 'sphere'\nsize = ['20 mm']\nmass = '5 g'\nposition = [0.05, 0, -0.05]\n"
     finger = "[[fingers]]\nbase = [0, 0, 0.05]\ndirection = [1, 0, 0]\ncurl = [0, 0, -1]\n"
