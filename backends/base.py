@@ -21,7 +21,17 @@ class Unsupported(Exception):
 
 
 @dataclass
-class Observation:
+class Centreline:
+    """A finger's centreline: rest arclength s_m and world x_m, z_m, shape (n,) [m], and its tip angle [rad] or None."""
+
+    s_m: np.ndarray
+    x_m: np.ndarray
+    z_m: np.ndarray
+    tip_angle_rad: float | None = None
+
+
+@dataclass
+class Observation(Centreline):
     """One sample of the simulated finger.
 
     s_m : ndarray, shape (n,) — rest arclength of the centreline points [m]
@@ -35,10 +45,6 @@ class Observation:
         else metrics differentiate the centreline
     """
 
-    s_m: np.ndarray
-    x_m: np.ndarray
-    z_m: np.ndarray
-    tip_angle_rad: float | None = None
     contact_force_n: np.ndarray | None = None
     curvature_s_m: np.ndarray | None = None
     curvature_1pm: np.ndarray | None = None
@@ -47,7 +53,7 @@ class Observation:
 
 
 @dataclass
-class FingerState:
+class FingerState(Centreline):
     """One finger of a scenario with [[fingers]] or [[bodies]] (issue 30), world frame.
 
     s_m, x_m, z_m : ndarray, shape (n,) — rest arclength and centreline in the x–z plane [m]
@@ -59,10 +65,6 @@ class FingerState:
         engine cannot measure it
     """
 
-    s_m: np.ndarray
-    x_m: np.ndarray
-    z_m: np.ndarray
-    tip_angle_rad: float | None = None
     normal_force_n: np.ndarray | None = None
     tangential_force_n: np.ndarray | None = None
 

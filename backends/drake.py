@@ -21,7 +21,7 @@ import numpy as np
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation
 from trhbench.backends.contract_cases import BOX_13, knife
-from trhbench.backends.fem import mesh_settings, mesh_shape
+from trhbench.backends.fem import locked_in_bending, mesh_settings, mesh_shape
 from trhbench.physics import actuation
 from trhbench.reference import model
 from trhbench.spec import units
@@ -57,14 +57,10 @@ class DrakeFem(Backend):
     models_obstacles = models_friction = models_out_of_plane_gravity = reports_contact_force = True
     why_not = {"models_drag": DRAG_WHY, "models_added_mass": DRAG_WHY}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 15 s a case at the defaults)
-    # measured on seed 1, 5 cases a family (the fluid families are unsupported by the capabilities above)
-    validation_unsupported = {
-        "free_bending": "linear tetrahedra lock in bending at the default mesh: tip error median 47 %, p90 52 % on seed 1 (results/same_mesh.md)",
-        "narrow_support": "locked in bending (tip error median 45 %, p90 50 % on seed 1), so the edge's reaction is not the propped finger's",
-        "frictional_support": "locked in bending (tip error median 45 %, p90 50 % on seed 1), so the edge's reaction is not the propped finger's",
-        "tip_on_face": "locked in bending: the tip stops short of the face (force -100 % in 5 of 5 cases, tip error median 30 % on seed 1)",
-        "frictional_tip": "locked in bending: the tip stops short of the face (force -100 % in 5 of 5 cases, tip error median 28 % on seed 1)",
-    }
+    # measured on seed 1, 5 cases a family (the fluid families are unsupported by the capabilities above;
+    # on the faces the force reads -100 % in 5 of 5 cases: results/same_mesh.md for the element's locking)
+    validation_unsupported = locked_in_bending({"free_bending": 47, "narrow_support": 45, "frictional_support": 45,
+                                                "tip_on_face": 30, "frictional_tip": 28})
     settings_schema = {
         **mesh_settings(40, 4, length_note="6 tets each; see docs/backends/drake.md for the locking this costs",
                         thickness_note="the locking is mostly here"),

@@ -19,6 +19,17 @@ def mesh_settings(length: int, thickness: int, width: int = 1, *, length_note: s
     }
 
 
+def locked_in_bending(medians: dict) -> dict:
+    """`validation_unsupported` of a tetrahedral finger that locks in bending at its default mesh, from
+    each family's measured median |tip angle error| [%] on seed 1: {family: reason}. On an edge the
+    locked finger's reaction is not the propped finger's; on a face its tip stops short of the face."""
+    why = {"free_bending": "linear tetrahedra lock in bending at the default mesh",
+           "narrow_support": "locked in bending, so the edge's reaction is not the propped finger's",
+           "tip_on_face": "locked in bending, the tip stops short of the face"}
+    why["frictional_support"], why["frictional_tip"] = why["narrow_support"], why["tip_on_face"]
+    return {family: f"{why[family]}: tip error median {median:g} % on seed 1 (5 cases)" for family, median in medians.items()}
+
+
 def mesh_shape(settings: dict) -> tuple[int, int, int]:
     """(nx, ny, nz): hexahedra along the length, width and thickness."""
     return tuple(settings[key] for key in SHAPE_KEYS)

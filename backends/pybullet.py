@@ -36,7 +36,7 @@ import numpy as np
 from trhbench import physics
 from trhbench.backends.base import Backend, Observation, RodEngine, claims
 from trhbench.backends.contract_cases import knife
-from trhbench.backends.fem import mesh_settings, mesh_shape
+from trhbench.backends.fem import locked_in_bending, mesh_settings, mesh_shape
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
 from trhbench.physics.mesh import stations, strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
@@ -767,14 +767,10 @@ class PybulletFem(Backend):
     why_not = {name: "applyExternalForce has no effect on soft-body nodes in the deformable world; buoyancy "
                "alone would be reduced gravity" for name in ("models_drag", "models_added_mass")}
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 12 s a case at the defaults)
-    # measured on seed 1, 5 cases a family (the fluid families are unsupported by the capabilities above)
-    validation_unsupported = {
-        "free_bending": "linear tetrahedra lock in bending at the default mesh: tip error median 69 %, p90 74 % on seed 1",
-        "narrow_support": "locked in bending (tip error median 69 %, p90 73 % on seed 1), so the edge's reaction is not the propped finger's",
-        "frictional_support": "locked in bending (tip error median 68 %, p90 73 % on seed 1), so the edge's reaction is not the propped finger's",
-        "tip_on_face": "locked in bending: the tip stops short of the face (force -100 % in 5 of 5 cases, tip error median 60 % on seed 1)",
-        "frictional_tip": "locked in bending: the tip stops short of the face (tip error median 59 % on seed 1)",
-    }
+    # measured on seed 1, 5 cases a family (the fluid families are unsupported by the capabilities above;
+    # on tip_on_face the force reads -100 % in 5 of 5 cases)
+    validation_unsupported = locked_in_bending({"free_bending": 69, "narrow_support": 69, "frictional_support": 68,
+                                                "tip_on_face": 60, "frictional_tip": 59})
     settings_schema = {
         **mesh_settings(20, 2, length_note="6 tets each"),
         "cfl": Quantity(0.5, "time step as a multiple of h_min / c_p, the smallest element edge over the "
