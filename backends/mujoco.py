@@ -234,7 +234,7 @@ class MujocoRod(_Mujoco):
     """
 
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin
-    # with impratio 1e4 (issue 29; at 1 the held friction crept: force p90 50 % and 29 %)
+    # with impratio 1e4 (issue 29; at 1 the held friction crept: force p90 50 % and 29 %); all met on seed 2 at 1e5
     validation_claims = claims(
         tip=dict(free_bending=2, hydrostatics=1, narrow_support=3, tip_on_face=7, frictional_tip=4, frictional_support=5),
         force=dict(narrow_support=5, tip_on_face=15, frictional_tip=11, frictional_support=20),
@@ -246,8 +246,9 @@ class MujocoRod(_Mujoco):
         "solver": Choice("Newton", "constraint solver", SOLVERS),
         "damping_gain": Quantity(ROD_DAMPING_GAIN, "flex damping = c/EI / gain; the measured gain makes the "
                                  "first mode's damping ratio the spec's (1: MuJoCo's raw mapping)", units.NONE, gt=0),
-        # 1e4: a held grasp keeps |T/N| = mu and drifts 0.03 %/s (1: it creeps to the frictionless
-        # state, +75 % force after 5 s; 1e3: 0.3 %/s), at no cost in wall time (benchmarks/friction_creep.py)
+        # 1e5: a held grasp keeps |T/N| = mu and drifts 0.002 %/s on grasp_cube_friction (1e4: 0.03 %/s, force
+        # -4.82 against -4.83 %; 1e3: 0.3 %/s; 1: it creeps to the frictionless state, +75 % after 5 s), at no
+        # cost in wall time (benchmarks/friction_creep.py); the claims below, measured at 1e4, hold on seed 2 at 1e5
         "impratio": Quantity(1e5, "MuJoCo's opt.impratio: friction-to-normal impedance ratio (larger: "
                              "harder friction, less slip of a held contact)", units.NONE, ge=1, le=1e6),
     }
