@@ -392,6 +392,22 @@ class JointSpace:
         return rhs + g.T @ lam, imp
 
 
+def run_steps(space, dt_s: float, dt_u: float, n_steps: int, t: float, loads, contacts: list, correct):
+    """n_steps Chipmunk steps of dt_u (pymunk time units) from t [s]: `loads(t)` before each, the
+    contact list cleared for the step's callback, `correct()` after it (the joint-space solve).
+    Returns (t after the steps [s], seconds inside Chipmunk's step: the engine time)."""
+    step, clock, spent = space.step, time.perf_counter, 0.0
+    for _ in range(n_steps):
+        loads(t)
+        contacts.clear()
+        t0 = clock()
+        step(dt_u)
+        spent += clock() - t0  # Chipmunk's step (with the contact-collecting callback); the solve is adapter
+        correct()
+        t += dt_s
+    return t, spent
+
+
 def _pgs(w, v0, target, mu, sweeps: int = 40):
     """Projected Gauss–Seidel on W lambda + v0 >= target: normals >= 0, tangents in the friction cone.
 
@@ -761,30 +777,26 @@ class PymunkChain(RodEngine):
             return self.grasp.advance(t_s)
         n_steps = int(round((t_s - self.t) / self.dt_s))
         self._impulse[:], self._window = 0.0, n_steps * self.dt_s
-        step, dt_u, tip = self.space.step, self.dt_s / self.u.T, self.bodies[-1]
-        t, clock, spent = self.t, time.perf_counter, 0.0
-        for _ in range(n_steps):
-            moment = self.actuation.moment(t, -self.state[-1, 2]) / self.u.torque
-            if self.fluid:
-                self._apply_loads(moment)
-            else:
-                tip.torque = -moment  # clockwise in pymunk = toward -z
-            for body, local, ramp, (dx, dz), follower in self.point_loads:
-                f = ramp(t) / self.u.force
-                if f:
-                    if follower:  # the rest direction turns with the link
-                        c, s = math.cos(body.angle), math.sin(body.angle)
-                        dx, dz = c * dx - s * dz, s * dx + c * dz
-                    body.apply_force_at_world_point((f * dx, f * dz), body.local_to_world(local))
-            self.contacts.clear()
-            t0 = clock()
-            step(dt_u)
-            spent += clock() - t0  # Chipmunk's step (with the contact-collecting callback); the solve is adapter
-            self._correct_velocities()
-            t += self.dt_s
+        _, spent = run_steps(self.space, self.dt_s, self.dt_s / self.u.T, n_steps, self.t, self._step_loads,
+                             self.contacts, self._correct_velocities)
         self.engine.s += spent
         self.steps += n_steps
         self.t = t_s
+
+    def _step_loads(self, t: float) -> None:
+        """The actuator couple (or all fluid loads) and the point loads for the step from t [s]."""
+        moment = self.actuation.moment(t, -self.state[-1, 2]) / self.u.torque
+        if self.fluid:
+            self._apply_loads(moment)
+        else:
+            self.bodies[-1].torque = -moment  # clockwise in pymunk = toward -z
+        for body, local, ramp, (dx, dz), follower in self.point_loads:
+            f = ramp(t) / self.u.force
+            if f:
+                if follower:  # the rest direction turns with the link
+                    c, s = math.cos(body.angle), math.sin(body.angle)
+                    dx, dz = c * dx - s * dz, s * dx + c * dz
+                body.apply_force_at_world_point((f * dx, f * dz), body.local_to_world(local))
 
     def _read_state(self) -> None:
         """Per-link (x, y, angle, vx, vy, omega) in pymunk units into self.state, clamp to tip, pivots closed."""
@@ -1054,20 +1066,17 @@ class Grasp:
         self.window = n_steps * self.dt_s
         for chain in self.chains:
             chain._impulse[:], chain.on_bodies[:], chain._window = 0.0, 0.0, self.window
-        step, dt_u, t, clock, spent = self.space.step, self.dt_s / self.u.T, self.t, time.perf_counter, 0.0
-        for _ in range(n_steps):
-            for chain in self.chains:
-                chain.link_loads(t)
-            self._body_loads(t + self.dt_s / 2)  # the support's ramp at mid-step: its impulse is exact
-            self.contacts.clear()
-            t0 = clock()
-            step(dt_u)
-            spent += clock() - t0  # Chipmunk's step (with the contact-collecting callback); the solve is adapter
-            self._correct()
-            t += self.dt_s
+        _, spent = run_steps(self.space, self.dt_s, self.dt_s / self.u.T, n_steps, self.t, self._step_loads,
+                             self.contacts, self._correct)
         self.backend.engine.s += spent
         self.backend.steps += n_steps
         self.t = t_s
+
+    def _step_loads(self, t: float) -> None:
+        """Each chain's link loads and the bodies' loads for the step from t [s]."""
+        for chain in self.chains:
+            chain.link_loads(t)
+        self._body_loads(t + self.dt_s / 2)  # the support's ramp at mid-step: its impulse is exact
 
     def _body_loads(self, t: float) -> None:
         """Net weight less the support's share at time t [s], and drag in a dense medium, on each body."""
