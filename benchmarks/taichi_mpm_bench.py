@@ -13,6 +13,7 @@ import json
 import math
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -67,110 +68,31 @@ ARC = scaled(arc_text, math.pi / 2)
 GRAVITY = {tag: scaled(gravity_text, m, E=E, g=g, tag=tag) for tag, (E, g, m) in GRAVITY_CASES.items()}
 
 
-def mpm99_step(n_particles: int):
-    """The substep of Taichi's examples/simulation/mpm99.py, unchanged but for its size (quality
-    chosen so that it holds n_particles, as the example scales them); returns the kernel."""
-    import taichi as ti
+def mpm99_step(n_particles: int, folder: Path):
+    """The substep of Taichi's own examples/simulation/mpm99.py, read from the installed package and
+    run unchanged but for its size (quality chosen so that it holds n_particles, as the example
+    scales them) and its ti.init (the caller's); written to `folder` (Taichi reads a kernel's source
+    from its file) and imported; returns the kernel, its particles initialised."""
+    import importlib.util
+    from importlib.resources import files
 
+    source = (files("taichi") / "examples" / "simulation" / "mpm99.py").read_text()
     quality = (n_particles / 9000) ** 0.5
-    n_grid = max(16, int(round(128 * quality)))
-    dx, inv_dx = 1 / n_grid, float(n_grid)
-    dt = 1e-4 / quality
-    p_vol, p_rho = (dx * 0.5) ** 2, 1
-    p_mass = p_vol * p_rho
-    E, nu = 0.1e4, 0.2
-    mu_0, lambda_0 = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
-    x = ti.Vector.field(2, dtype=float, shape=n_particles)
-    v = ti.Vector.field(2, dtype=float, shape=n_particles)
-    C = ti.Matrix.field(2, 2, dtype=float, shape=n_particles)
-    F = ti.Matrix.field(2, 2, dtype=float, shape=n_particles)
-    material = ti.field(dtype=int, shape=n_particles)
-    Jp = ti.field(dtype=float, shape=n_particles)
-    grid_v = ti.Vector.field(2, dtype=float, shape=(n_grid, n_grid))
-    grid_m = ti.field(dtype=float, shape=(n_grid, n_grid))
-
-    @ti.kernel
-    def substep():
-        for i, j in grid_m:
-            grid_v[i, j] = [0, 0]
-            grid_m[i, j] = 0
-        for p in x:
-            base = (x[p] * inv_dx - 0.5).cast(int)
-            fx = x[p] * inv_dx - base.cast(float)
-            w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1) ** 2, 0.5 * (fx - 0.5) ** 2]
-            F[p] = (ti.Matrix.identity(float, 2) + dt * C[p]) @ F[p]
-            h = ti.exp(10 * (1.0 - Jp[p]))
-            if material[p] == 1:
-                h = 0.3
-            mu, la = mu_0 * h, lambda_0 * h
-            if material[p] == 0:
-                mu = 0.0
-            U, sig, V = ti.svd(F[p])
-            for d in ti.static(range(2)):
-                sig[d, d] = ti.max(sig[d, d], 1e-6)
-            J = 1.0
-            for d in ti.static(range(2)):
-                new_sig = sig[d, d]
-                if material[p] == 2:
-                    new_sig = ti.min(ti.max(sig[d, d], 1 - 2.5e-2), 1 + 4.5e-3)
-                Jp[p] *= sig[d, d] / new_sig
-                sig[d, d] = new_sig
-                J *= new_sig
-            if material[p] == 0:
-                F[p] = ti.Matrix.identity(float, 2) * ti.sqrt(J)
-            elif material[p] == 2:
-                F[p] = U @ sig @ V.transpose()
-            stress = 2 * mu * (F[p] - U @ V.transpose()) @ F[p].transpose() + ti.Matrix.identity(
-                float, 2) * la * J * (J - 1)
-            stress = (-dt * p_vol * 4 * inv_dx * inv_dx) * stress
-            affine = stress + p_mass * C[p]
-            for i, j in ti.static(ti.ndrange(3, 3)):
-                offset = ti.Vector([i, j])
-                dpos = (offset.cast(float) - fx) * dx
-                weight = w[i][0] * w[j][1]
-                grid_v[base + offset] += weight * (p_mass * v[p] + affine @ dpos)
-                grid_m[base + offset] += weight * p_mass
-        for i, j in grid_m:
-            if grid_m[i, j] > 0:
-                grid_v[i, j] = (1 / grid_m[i, j]) * grid_v[i, j]
-                grid_v[i, j][1] -= dt * 50
-                if i < 3 and grid_v[i, j][0] < 0:
-                    grid_v[i, j][0] = 0
-                if i > n_grid - 3 and grid_v[i, j][0] > 0:
-                    grid_v[i, j][0] = 0
-                if j < 3 and grid_v[i, j][1] < 0:
-                    grid_v[i, j][1] = 0
-                if j > n_grid - 3 and grid_v[i, j][1] > 0:
-                    grid_v[i, j][1] = 0
-        for p in x:
-            base = (x[p] * inv_dx - 0.5).cast(int)
-            fx = x[p] * inv_dx - base.cast(float)
-            w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
-            new_v = ti.Vector.zero(float, 2)
-            new_C = ti.Matrix.zero(float, 2, 2)
-            for i, j in ti.static(ti.ndrange(3, 3)):
-                dpos = ti.Vector([i, j]).cast(float) - fx
-                g_v = grid_v[base + ti.Vector([i, j])]
-                weight = w[i][0] * w[j][1]
-                new_v += weight * g_v
-                new_C += 4 * inv_dx * weight * g_v.outer_product(dpos)
-            v[p], C[p] = new_v, new_C
-            x[p] += dt * v[p]
-
-    group_size = n_particles // 3
-
-    @ti.kernel
-    def initialize():
-        for i in range(n_particles):
-            x[i] = [ti.random() * 0.2 + 0.3 + 0.10 * (i // group_size),
-                    ti.random() * 0.2 + 0.05 + 0.32 * (i // group_size)]
-            material[i] = i // group_size
-            v[i] = ti.Matrix([0, 0])
-            F[i] = ti.Matrix([[1, 0], [0, 1]])
-            Jp[i] = 1
-
-    initialize()
-    return substep
+    sized = {"ti.init(arch=ti.gpu)": "",
+             "n_particles, n_grid = 9000 * quality**2, 128 * quality":
+                 f"n_particles, n_grid = {n_particles}, {max(16, int(round(128 * quality)))}",
+             "quality = 1 ": f"quality = {quality!r} "}
+    for old, new in sized.items():
+        if old not in source:  # a Taichi release that rewrote its example: this baseline must be revisited
+            raise RuntimeError(f"taichi's examples/simulation/mpm99.py no longer has {old!r}")
+        source = source.replace(old, new, 1)
+    path = folder / "mpm99_sized.py"
+    path.write_text(source)
+    spec_ = importlib.util.spec_from_file_location("mpm99_sized", path)
+    example = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(example)
+    example.initialize()
+    return example.substep
 
 
 def job_speed(cells: int, precision: str, steps: int) -> dict:
@@ -179,10 +101,11 @@ def job_speed(cells: int, precision: str, steps: int) -> dict:
     import taichi as ti
     from trhbench.run.simulate import Session
 
-    with Session("fold_inflation", "taichi_mpm", {"cells_per_thickness": cells, "precision": precision}) as run:
+    with (Session("fold_inflation", "taichi_mpm", {"cells_per_thickness": cells, "precision": precision}) as run,
+          tempfile.TemporaryDirectory(prefix="trhbench-mpm99-") as folder):
         b = run.backend
         n, t0 = b.n_particles, time.perf_counter()
-        ref = mpm99_step(n)
+        ref = mpm99_step(n, Path(folder))
         ref()
         ti.sync()
         jit_ref, ours, theirs = time.perf_counter() - t0, [], []
