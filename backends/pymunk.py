@@ -1115,8 +1115,9 @@ class Grasp:
             chain.read_links()
             s = chain.state
             lhs, rhs, rows, joints = chain.joints.free(s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], s[:, 5])
-            systems.append((lhs, rows, joints))
-            free.append(chain.joints.posv(lhs, rhs)[1])
+            factor, qd, _ = chain.joints.posv(lhs, rhs)  # factor: lhs's upper Cholesky factor, kept for the contacts
+            systems.append((factor, rows, joints))
+            free.append(qd)
         masses = []
         for body, added, rest in zip(self.bodies, self.added, self.rest):
             m = body.mass
@@ -1129,7 +1130,7 @@ class Grasp:
         self._write(systems, v)
 
     def _write(self, systems, v) -> None:
-        for chain, (lhs, (px, py), joints), lo, hi in zip(self.chains, systems, self.offsets[:-1], self.offsets[1:]):
+        for chain, (_, (px, py), _), lo, hi in zip(self.chains, systems, self.offsets[:-1], self.offsets[1:]):
             chain.write_links(px, py, v[lo:hi].copy())
         for j, body in enumerate(self.bodies):
             lo = self.offsets[len(self.chains) + j]
@@ -1139,15 +1140,15 @@ class Grasp:
     def _contact_response(self, systems, masses, v_free) -> np.ndarray:
         """The velocity change of the contact impulses (dofs,), by projected Gauss–Seidel on the
         coupled Delassus matrix; the impulses are added to each finger's tallies."""
-        from scipy.linalg import cho_factor, cho_solve
+        from scipy.linalg import cho_solve
 
         g, target, mu = self._rows(systems)
         response = np.zeros_like(g.T)
         n_chains = len(self.chains)
-        for i, (lhs, _, _) in enumerate(systems):
+        for i, (factor, _, _) in enumerate(systems):
             lo, hi = self.offsets[i], self.offsets[i + 1]
             if np.any(g[:, lo:hi]):
-                response[lo:hi] = cho_solve(cho_factor(lhs, lower=True), g[:, lo:hi].T)
+                response[lo:hi] = cho_solve((factor, False), g[:, lo:hi].T)  # posv's factor, not a second one
         for j, mass in enumerate(masses):
             lo = self.offsets[n_chains + j]
             response[lo:lo + 3] = g[:, lo:lo + 3].T / mass[:, None]
