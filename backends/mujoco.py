@@ -338,16 +338,19 @@ class MujocoRod(_Mujoco):
     out_of_plane = ("gravity has a y component: the 3-D rod may leave the x–z plane; the actuator couple, "
                     "drag and added mass act in the x–z plane only")
 
-    def place(self, placed, prefix: str) -> None:
-        """As `_Mujoco.place`; Unsupported for a finger whose width does not lie along the world's y.
+    def placed_xml(self) -> str:
+        """The finger's XML inside a clamp body at its placement: MuJoCo fixes a clamped rod's first material
+        frame (the box section's axes) to the body holding the pinned edge, so the section turns with
+        the finger. Inside a <frame> of the world body it stays the world's: a rod curling toward -y
+        (its width along x) bent 0.105 rad where the single rod bends 1.34 rad (30 kPa at 0.3 s). The
+        vertex bodies are the clamp body's children: their slide joints lie along the finger's axes."""
+        if self.frame is None:
+            return self.finger_xml()
+        from scipy.spatial.transform import Rotation
 
-        MuJoCo orients the 1-D flex's box section in the world, not in its vertex bodies' frames:
-        a hanging rod curling toward -y (its width along x) bent 0.105 rad where the single rod bends
-        1.34 rad (the stiff axis, (width / thickness)^2 = 11x; measured, 30 kPa at 0.3 s)."""
-        super().place(placed, prefix)
-        if self.frame is not None and abs(abs(self.frame[1, 1]) - 1) > 1e-9:
-            raise Unsupported(f"fingers[{prefix.strip('f_')}]'s width is not along y: MuJoCo orients the flex rod's "
-                              "box section in the world (it would bend about its stiff axis)")
+        quat = Rotation.from_matrix(self.frame).as_quat(scalar_first=True)
+        return (f'<body name="{self.prefix}clamp" pos="{" ".join(f"{x:.17g}" for x in self.origin)}" '
+                f'quat="{" ".join(f"{x:.17g}" for x in quat)}">{self.finger_xml()}</body>')
 
     def max_elements(self) -> int:
         """Largest n with spacing L/n above the flex radius' diameter (MuJoCo's compile check)."""
@@ -398,19 +401,12 @@ class MujocoRod(_Mujoco):
         return spec.compile()
 
     def edit_spec(self, spec) -> None:
-        """The tip sphere; a placed rod's free vertex bodies turned to its frame, so that their slide
-        joints (the clamp cell's springs among them) lie along its own axes, as the single finger's do."""
+        """The tip sphere."""
         mj, f = self.mj, self.scenario.finger
         tip = spec.body(f"{self.prefix}rod_{self.n + 1}")
         tc = max(CONTACT_TIMECONST, 2 * self.settings["dt"])
         tip.add_geom(type=mj.mjtGeom.mjGEOM_SPHERE, size=[f.collision_radius, 0, 0], contype=1, conaffinity=0,
                      condim=1, friction=[0, 0, 0], density=0, solref=[tc, 1], solimp=[0.9, 0.95, 0.001, 0.5, 2])
-        if self.frame is not None:
-            from scipy.spatial.transform import Rotation
-
-            quat = Rotation.from_matrix(self.frame).as_quat(scalar_first=True)
-            for k in range(2, self.n + 2):
-                spec.body(f"{self.prefix}rod_{k}").quat = quat
 
     def setup(self) -> None:
         m, f, n, l = self.model, self.scenario.finger, self.n, self.l
