@@ -29,7 +29,7 @@ def scored(scenario, backend: str):
     return trace, registry.compute(scenario, trace.frames, trace.timing(), Reference(reference.static(scenario)))
 
 
-# hand_grasp: three fingers 120 deg apart on a sphere, cross-engine only (the rod refuses its fingers' widths)
+# hand_grasp: three fingers 120 deg apart on a sphere, cross-engine only (the rod's: tests/backends/test_hand_grasp.py)
 CASES = [(name, b) for name in SHIPPED for b in ENGINES] + [("hand_grasp", "mujoco_chain")]
 
 
@@ -137,10 +137,3 @@ def test_a_placed_finger_bends_as_the_single_finger_in_its_frame(backend, curl):
     if curl == "[1, 0, 0]":
         tip = np.array([a.final["x_m"][-1], a.final["z_m"][-1]])
         assert tip == pytest.approx([-b.final["z_m"][-1], -b.final["x_m"][-1]], abs=1e-9)  # local (x, z) -> world (-z, -x)
-
-
-def test_the_rod_refuses_a_finger_whose_width_is_not_along_y():
-    """MuJoCo orients the flex's box section in the world: measured, this rod bent 0.105 rad for the single
-    rod's 1.34 (its stiff axis), so it is refused, with the reason."""
-    with pytest.raises(Unsupported, match=r"fingers\[0\]'s width is not along y: MuJoCo orients the flex rod's box section"):
-        simulate(hanging("[0, -1, 0]"), "mujoco_rod")
