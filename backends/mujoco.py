@@ -911,8 +911,8 @@ class Grasp:
     """Placed fingers ([[fingers]]) and free bodies ([[bodies]]) in one MuJoCo model (issue 30).
 
     Each finger is the single finger's model: an instance of the backend's own class on that finger
-    alone in its frame (`Scenario.in_finger_frame`), its XML (`finger_xml`) inside a <frame> at its
-    placement and its names prefixed; its per-step loads are the single finger's `load`, reading its
+    alone in its frame (`Scenario.in_finger_frame`), its XML at its placement (`placed_xml`) and its
+    names prefixed; its per-step loads are the single finger's `load`, reading its
     state and writing its forces in its own frame (`step_load`). Each body is a free joint with one
     geom of its shape, mass and friction. On the bodies trhbench applies, every step, the net weight
     (gravity less buoyancy) less the support's share at mid-step (`Body.support_share`), and in a
