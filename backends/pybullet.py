@@ -34,17 +34,18 @@ import time
 import numpy as np
 
 from trhbench import physics
-from trhbench.backends.base import Backend, Observation, RodEngine, claims
+from trhbench.backends.base import Backend, BodyState, FingerState, Observation, RodEngine, Unsupported, claims
 from trhbench.backends.contract_cases import knife
 from trhbench.backends.fem import grasp_locked, locked_in_bending, mesh_settings, mesh_shape
 from trhbench.backends.kernels import compiled
 from trhbench.physics import actuation
+from trhbench.physics import bodies as solids
 from trhbench.physics.mesh import stations, strip_tet_mesh, write_vtk  # the one mesh every FEM engine loads
 from trhbench.spec import units
 from trhbench.spec.fields import Integer, Quantity
 
 MAX_JOINT_VELOCITY = 1e4  # (rad/s) Bullet clamps joint rates at 100 rad/s by default
-FINGER_GROUP, BOX_GROUP = 1, 2  # collision filter bits
+FINGER_GROUP, BOX_GROUP, BODY_GROUP = 1, 2, 4  # collision filter bits
 REGULARISE = 1e-6  # relative compliance of the held contacts: nearly parallel rows from overlapping capsules
 
 
@@ -352,6 +353,12 @@ class PybulletChain(RodEngine):
     """Rigid capsule links with revolute spring joints under torque control (SoMo-style)."""
 
     requires = ("pybullet",)
+    # each finger the same chain at its placement, free bodies as Bullet bodies, one coupled contact solve
+    # (Grasp); a finger whose bending plane gravity crosses is refused in build() with the reason
+    models_several_fingers = models_free_bodies = True
+    placement = None  # a Grasp's finger: its PlacedFinger (the chain's base at its clamp, turned to its frame)
+    shared = None  # a Grasp's finger: the (pybullet module, client id) of the Grasp's world
+    grasp = None
     # the link capsules take finger.collision_radius; a point load is J^T F in the implicit step's joint load
     why_not = {"models_out_of_plane_gravity": "the chain is planar (x–z): it would need out-of-plane joints"}
     # bench validate claims on the 90th percentile, measured on seed 1 (n = 20) at the defaults, with 25 % margin;
@@ -390,13 +397,16 @@ class PybulletChain(RodEngine):
 
     def build(self) -> None:
         sc, f = self.scenario, self.scenario.finger
+        if sc.fingers or sc.bodies:
+            self.grasp = Grasp(self)
+            return
         n, dt = self.settings["links"], self.fitted_step(self.settings["dt"])  # output times fall on steps
         self.chain = physics.staggered_chain(f.length, n)
         self.l, self.lengths = self.chain.link, self.chain.lengths
         self.kin = ChainKinematics(self.lengths, self.l / 2)
         self._set_loads(sc)
         self.point_loads = self._point_loads_of(sc)
-        self.p, self.cid = _connect()
+        self.p, self.cid = self.shared or _connect()
         self.p.setTimeStep(dt, physicsClientId=self.cid)
         self.p.setGravity(0, 0, 0, physicsClientId=self.cid)  # weight and buoyancy are joint torques
         self.p.setPhysicsEngineParameter(numSolverIterations=self.settings["solver_iterations"],
@@ -468,8 +478,13 @@ class PybulletChain(RodEngine):
             return p.createCollisionShape(p.GEOM_CAPSULE, radius=r, height=length, collisionFramePosition=[length / 2, 0, 0],
                                           collisionFrameOrientation=along_x, physicsClientId=cid)
 
+        position, orientation = [0, 0, 0], [0, 0, 0, 1]
+        if self.placement is not None:
+            from scipy.spatial.transform import Rotation
+
+            position, orientation = list(self.placement.base), Rotation.from_matrix(self.placement.frame).as_quat().tolist()
         body = p.createMultiBody(
-            0.0, capsule(self.l / 2), -1, [0, 0, 0], [0, 0, 0, 1],
+            0.0, capsule(self.l / 2), -1, position, orientation,
             linkMasses=self.mass.tolist(), linkCollisionShapeIndices=[capsule(x) for x in self.lengths],
             linkVisualShapeIndices=[-1] * n, linkPositions=[[self.l / 2, 0, 0]] + [[self.l, 0, 0]] * (n - 1),
             linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[x / 2, 0, 0] for x in self.lengths],
@@ -531,6 +546,18 @@ class PybulletChain(RodEngine):
         if self.fluid_kernel is not None and not self.contacts and not self.point_loads:
             self.fluid_kernel(*self._fluid_args(self.actuation.moment(t, float(q.cumsum()[-1]))), self.tau)
             return self.tau
+        load, rhs = self._step_terms(t)
+        contact = None
+        if self.contacts:
+            v_end, contact = self._held_contacts(rhs, kin.frames(q)[0])
+        else:
+            v_end = self.lhs_inv @ rhs
+        return self._end_torques(load, v_end, contact)
+
+    def _step_terms(self, t: float) -> tuple:
+        """The joint loads tau_load [N*m] of the step from time t and the implicit step's right-hand side
+        (M + M_a) v + dt (tau_load - K q) (+ the centrifugal correction in a dense fluid), both (n,)."""
+        q, v, dt, kin = self.q, self.v, self.step_s, self.kin
         phi = q.cumsum()
         e = np.exp(-1j * phi)
         lever_force = self.weight_lever
@@ -556,11 +583,12 @@ class PybulletChain(RodEngine):
             spin = self.lengths * v.cumsum() ** 2 * e
             centrifugal = -self.mass * -(spin.cumsum() - 0.5 * spin)
             rhs += dt * kin.link_torques(e, self.lengths * kin.beyond(centrifugal))
-        contact = None
-        if self.contacts:
-            v_end, contact = self._held_contacts(rhs, kin.frames(q)[0])
-        else:
-            v_end = self.lhs_inv @ rhs
+        return load, rhs
+
+    def _end_torques(self, load: np.ndarray, v_end: np.ndarray, contact) -> np.ndarray:
+        """The joint torques [N*m] that give the end-of-step rates v_end [rad/s]: the loads with spring,
+        damper and added mass at v_end, plus `contact` (joint torques of the contact forces, or None)."""
+        q, v, dt = self.q, self.v, self.step_s
         tau = load - self.k_joint * (q + dt * v_end) - self.c_joint * v_end
         if contact is not None:  # frictional: the contact forces are the adapter's
             tau += contact
@@ -666,6 +694,9 @@ class PybulletChain(RodEngine):
         self.force_on_boxes, self.contacts = total, contacts
 
     def advance(self, t_s: float) -> None:
+        if self.grasp is not None:
+            self.grasp.advance(t_s)
+            return
         dt = self.step_s
         p, cid, body, joints = self.p, self.cid, self.body, self.joints
         target = int(round(t_s / dt))
@@ -707,6 +738,8 @@ class PybulletChain(RodEngine):
         return self.kin.generalised(d, np.array(forces))
 
     def observe(self) -> Observation:
+        if self.grasp is not None:
+            return self.grasp.observe()
         o, _, e = self.kin.frames(self.q)
         points = np.concatenate([[0.0], o, [o[-1] + self.lengths[-1] * e[-1]]])
         s = np.concatenate([[0.0], self.chain.joints, [self.scenario.finger.length]])
@@ -726,6 +759,332 @@ class PybulletChain(RodEngine):
         import functools
 
         return functools.partial(self.p.stepSimulation, physicsClientId=self.cid)
+
+
+# ----------------------------------------------------------------------------- several fingers, free bodies
+
+ERP = 0.2  # share of a contact's overlap removed per step: Bullet's own default contact ERP
+
+
+def _cone_pgs(w, b, mu, lam, sweeps, tol):
+    """Projected block Gauss–Seidel on the coupled contacts: u = b + w @ lam, three rows per contact
+    (normal, then two tangents); u_n >= 0, lam_n >= 0, lam_n u_n = 0 and |(lam_t1, lam_t2)| <= mu lam_n,
+    each contact's tangent pair solved as a 2 x 2 block and projected on the friction disc. lam (3m,)
+    [N*s] holds the start (the last step's impulses) and gets the result; returns the sweeps taken, or
+    sweeps + 1 where the largest change of a sweep stayed above tol times the largest impulse."""
+    m = mu.size
+    for sweep in range(sweeps):
+        change, size = 0.0, 0.0
+        for a in range(m):
+            i = 3 * a
+            if w[i, i] <= 0.0:  # a contact no dof moves (the clamp on an obstacle)
+                continue
+            u = b[i] + w[i] @ lam
+            new = lam[i] - u / w[i, i]
+            if new < 0.0:
+                new = 0.0
+            change = max(change, abs(new - lam[i]))
+            lam[i] = new
+            size = max(size, new)
+            if mu[a] > 0.0:
+                j, k = i + 1, i + 2
+                uj, uk = b[j] + w[j] @ lam, b[k] + w[k] @ lam
+                a11, a12, a22 = w[j, j], w[j, k], w[k, k]
+                det = a11 * a22 - a12 * a12
+                if det > 1e-12 * (a11 * a22):
+                    tj, tk = lam[j] - (a22 * uj - a12 * uk) / det, lam[k] - (a11 * uk - a12 * uj) / det
+                else:  # one tangent moves nothing (a finger's own plane): solve the other alone
+                    tj = lam[j] - uj / a11 if a11 > 0.0 else lam[j]
+                    tk = lam[k] - uk / a22 if a22 > 0.0 else lam[k]
+                bound, norm = mu[a] * lam[i], math.hypot(tj, tk)
+                if norm > bound:
+                    tj, tk = tj * bound / norm, tk * bound / norm
+                change = max(change, abs(tj - lam[j]), abs(tk - lam[k]))
+                lam[j], lam[k] = tj, tk
+        if change <= tol * size:
+            return sweep + 1
+    return sweeps + 1
+
+
+def _body_inertia(body) -> list:
+    """Principal moments of inertia [kg*m^2] of a free body's solid about its axes (Bullet's shape frame)."""
+    m, s = body.mass, body.size
+    if body.shape == "box":
+        return [m * (s[1] ** 2 + s[2] ** 2) / 12, m * (s[0] ** 2 + s[2] ** 2) / 12, m * (s[0] ** 2 + s[1] ** 2) / 12]
+    if body.shape == "sphere":
+        return [0.1 * m * s[0] ** 2] * 3  # 2/5 m r^2
+    r, h = s[0] / 2, s[1]
+    return [m * (3 * r * r + h * h) / 12] * 2 + [m * r * r / 2]
+
+
+class Grasp:
+    """Placed fingers ([[fingers]]) and free bodies ([[bodies]]) in one PyBullet world (issue 30).
+
+    Each finger is the single finger's chain: a PybulletChain of that finger alone in its own frame
+    (`Scenario.in_finger_frame`), its multibody's base at the clamp and turned to the finger's frame,
+    stepped by the same implicit joint-space step (`_step_terms`, `_end_torques`). Each body is a
+    Bullet multibody of its shape, mass (plus the added mass of translation in a dense medium) and
+    solid inertia, in zero world gravity: trhbench applies its net weight less the support's share at
+    mid-step (`Body.support_share`) and, in a dense medium, quadratic drag (explicit). Before each
+    Bullet step one Signorini–Coulomb solve (`_cone_pgs`, warm-started) couples every finger's implicit
+    joint space (lhs^-1, as the single finger's held contacts) and the bodies' rigid motion through the
+    last step's closest points (`getClosestPoints`, within a collision radius): finger on body (the
+    body's friction), finger on obstacle (its friction); the torques and the bodies' forces carry the
+    impulses, and Bullet, for which fingers collide with nothing, only integrates. Overlap is pushed
+    out at Bullet's default contact ERP. Bodies meet obstacles and each other through Bullet's solver.
+    """
+
+    def __init__(self, backend: "PybulletChain"):
+        sc, st = backend.scenario, backend.settings
+        if sc.loads:
+            raise Unsupported("point loads ([[loads]]) with placed fingers or free bodies: the Grasp places no loads")
+        self.backend, self.scenario = backend, sc
+        p, cid = self.p, self.cid = backend.p, backend.cid = _connect()
+        self.dt = dt = backend.fitted_step(st["dt"])
+        p.setTimeStep(dt, physicsClientId=cid)
+        p.setGravity(0, 0, 0, physicsClientId=cid)  # weights, buoyancy and support are forces of trhbench
+        p.setPhysicsEngineParameter(numSolverIterations=st["solver_iterations"], physicsClientId=cid)
+        self.chains = []
+        for i, placed in enumerate(sc.all_fingers):
+            local = sc.in_finger_frame(i)
+            if physics.has_out_of_plane_gravity(local):
+                raise Unsupported(f"gravity has a component across fingers[{i}]'s bending plane (the chain's "
+                                  "hinges turn about its own y only: it would need out-of-plane joints)")
+            chain = PybulletChain(local, st)
+            chain.placement, chain.shared = placed, (p, cid)
+            chain.build()
+            for j in range(-1, chain.lengths.size):  # Bullet resolves no finger contact: the coupled solve does
+                p.setCollisionFilterGroupMask(chain.body, j, FINGER_GROUP, 0, physicsClientId=cid)
+            backend.notes += [n for n in chain.notes if n not in backend.notes]
+            self.chains.append(chain)
+        self.frames = [pl.frame for pl in sc.all_fingers]
+        self.bases = [np.asarray(pl.base, float) for pl in sc.all_fingers]
+        self.offsets = np.cumsum([0] + [c.lengths.size for c in self.chains])  # each finger's joint dofs
+        self.obstacles = []
+        for ob in sc.obstacles:  # fixed; bodies meet them in Bullet, the fingers in the coupled solve
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in ob.size], physicsClientId=cid)
+            box = p.createMultiBody(0.0, shape, -1, list(ob.position), [0, 0, 0, 1], physicsClientId=cid)
+            p.changeDynamics(box, -1, lateralFriction=ob.friction, restitution=0.0, physicsClientId=cid)
+            p.setCollisionFilterGroupMask(box, -1, BOX_GROUP, BODY_GROUP, physicsClientId=cid)
+            self.obstacles.append((box, ob.friction))
+        self.fluid = sc.fluid_loads_matter
+        self._bodies()
+        self.margin = max(c.scenario.finger.collision_radius for c in self.chains)
+        self.contacts, self.warm = [], {}
+        n = len(self.chains)
+        self.normal, self.friction, self.on_obstacles = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self.window, self.sweeps, self.unconverged = 0, 0, 0
+        self.pgs = compiled(_cone_pgs) or _cone_pgs
+        self.pgs(np.eye(3), np.zeros(3), np.ones(1), np.zeros(3), 1, 1e-12)  # compile (or load) inside setup
+        self._detect()
+        backend.note_adapter_physics(
+            "every finger's implicit joint-space step and every finger contact (one Signorini–Coulomb solve "
+            "coupling the fingers, bodies and obstacles before each Bullet step), the bodies' net weight, support"
+            + (", drag and added mass" if self.fluid else ""))
+        if not self.fluid:
+            backend.notes.append("air: the bodies' drag and added mass left out, as the fingers'")
+        if n > 1:
+            backend.notes.append("the fingers do not touch each other (no finger-finger contact in the model)")
+        if sc.obstacles and sc.bodies:
+            backend.notes.append("a body on an obstacle: Bullet's contact, friction the product of the two")
+
+    def _bodies(self) -> None:
+        """The free bodies as Bullet multibodies; their net weight [N], mass with added mass [kg], inertia."""
+        from scipy.spatial.transform import Rotation
+
+        p, cid, sc = self.p, self.cid, self.scenario
+        self.bodies, self.net_weight, self.mass, self.inertia = [], [], [], []
+        for spec_body in sc.bodies:
+            s = spec_body.size
+            if spec_body.shape == "box":
+                shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[x / 2 for x in s], physicsClientId=cid)
+            elif spec_body.shape == "sphere":
+                shape = p.createCollisionShape(p.GEOM_SPHERE, radius=s[0] / 2, physicsClientId=cid)
+            else:  # Bullet's cylinder lies along its z, as the spec's axis (the rotation's third column)
+                shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=s[0] / 2, height=s[1], physicsClientId=cid)
+            mass = spec_body.mass + (solids.added_mass(spec_body, sc) if self.fluid else 0.0)
+            quat = Rotation.from_rotvec(spec_body.rotation).as_quat().tolist()
+            body = p.createMultiBody(mass, shape, -1, list(spec_body.position), quat, physicsClientId=cid)
+            inertia = _body_inertia(spec_body)  # the solid's: the added mass is translation's only
+            p.changeDynamics(body, -1, lateralFriction=spec_body.friction, restitution=0.0, rollingFriction=0.0,
+                             spinningFriction=0.0, linearDamping=0.0, angularDamping=0.0,
+                             localInertiaDiagonal=inertia, physicsClientId=cid)
+            p.setCollisionFilterGroupMask(body, -1, BODY_GROUP, BOX_GROUP | BODY_GROUP, physicsClientId=cid)
+            self.bodies.append(body)
+            self.net_weight.append(solids.net_weight(spec_body, sc))
+            self.mass.append(mass)
+            self.inertia.append(np.array(inertia))
+        self.state = [self._body_state(j) for j in range(len(self.bodies))]
+
+    def _body_state(self, j: int) -> tuple:
+        """Body j's centre (3,) [m], rotation (3, 3), velocity (3,) [m/s] and angular velocity (3,) [rad/s]."""
+        p, cid, body = self.p, self.cid, self.bodies[j]
+        position, quat = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        v, w = p.getBaseVelocity(body, physicsClientId=cid)
+        return (np.array(position), np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3), np.array(v), np.array(w))
+
+    # ------------------------------------------------------------------ stepping
+
+    def advance(self, t_s: float) -> None:
+        """Step to t_s [s]: the coupled contact solve and every finger's torques and body's forces
+        before each Bullet step, the states and closest points read after it."""
+        p, cid, dt = self.p, self.cid, self.dt
+        backend = self.backend
+        n = int(round(t_s / dt)) - backend.steps
+        for tally in (self.normal, self.friction, self.on_obstacles):
+            tally.fill(0.0)
+        clock, spent = time.perf_counter, 0.0
+        for _ in range(n):
+            self._step(backend.steps * dt)
+            t0 = clock()
+            p.stepSimulation(physicsClientId=cid)
+            spent += clock() - t0  # Bullet's step only: the implicit steps and the contact solve are adapter
+            backend.steps += 1
+            for chain in self.chains:
+                chain._read_state()
+            self.state = [self._body_state(j) for j in range(len(self.bodies))]
+            self._detect()
+        self.window = n
+        backend.engine.s += spent
+        if not all(np.all(np.isfinite(c.q)) for c in self.chains):
+            raise RuntimeError(f"a finger diverged at t = {t_s:g} s")
+        if self.unconverged and not getattr(self, "unconverged_noted", False):
+            self.unconverged_noted = True
+            backend.notes.append("coupled contact solve: some steps ended at the sweep limit (counted in the "
+                                 "backend's contact_unconverged)")
+
+    def _step(self, t: float) -> None:
+        """The joint torques of every finger and the forces on every body for the step from t [s]."""
+        p, cid, dt, sc = self.p, self.cid, self.dt, self.scenario
+        terms, free = [], []
+        for chain in self.chains:
+            moved = chain.q - chain.q_inertia
+            if moved @ moved > chain.refresh_squared:
+                chain._refresh_inertia()
+            load, rhs = chain._step_terms(t)
+            terms.append(load)
+            free.append(chain.lhs_inv @ rhs)
+        loads = []
+        for spec_body, (x, rot, v, w), weight, mass in zip(sc.bodies, self.state, self.net_weight, self.mass):
+            force = weight * (1.0 - spec_body.support_share(t + dt / 2))  # the ramp at mid-step: its impulse exact
+            if self.fluid:
+                force = force + solids.drag(spec_body, sc, v, rot)
+            loads.append(force)
+            free.append(np.concatenate([v + dt * force / mass, w]))
+        impulse = self._solve(np.concatenate(free)) if self.contacts else None
+        for i, chain in enumerate(self.chains):
+            lo, hi = self.offsets[i], self.offsets[i + 1]
+            contact = None if impulse is None else impulse[lo:hi]
+            v_end = free[i] if contact is None else free[i] + chain.lhs_inv @ contact
+            tau = chain._end_torques(terms[i], v_end, None if contact is None else contact / dt)
+            p.setJointMotorControlArray(chain.body, chain.joints, p.TORQUE_CONTROL, forces=tau.tolist(),
+                                        physicsClientId=cid)
+        for j, (body, (x, *_), force) in enumerate(zip(self.bodies, self.state, loads)):
+            torque = np.zeros(3)
+            if impulse is not None:
+                lo = self.offsets[-1] + 6 * j
+                force, torque = force + impulse[lo:lo + 3] / dt, impulse[lo + 3:lo + 6] / dt
+            p.applyExternalForce(body, -1, force.tolist(), x.tolist(), p.WORLD_FRAME, physicsClientId=cid)
+            p.applyExternalTorque(body, -1, torque.tolist(), p.WORLD_FRAME, physicsClientId=cid)
+
+    def _detect(self) -> None:
+        """This state's closest points of every finger to every body and obstacle, within `margin`:
+        (finger, link or -1 for the clamp, body index or None for an obstacle, point on the finger,
+        point on the other (3,) [m], normal toward the finger (3,), distance [m], friction)."""
+        p, cid, contacts = self.p, self.cid, []
+        others = [(body, j, b.friction) for j, (body, b) in enumerate(zip(self.bodies, self.scenario.bodies))]
+        others += [(box, None, mu) for box, mu in self.obstacles]
+        for i, chain in enumerate(self.chains):
+            for other, j, mu in others:
+                for cp in p.getClosestPoints(chain.body, other, self.margin, physicsClientId=cid):
+                    contacts.append((i, cp[3], j, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8], mu))
+        self.contacts = contacts
+
+    def _solve(self, free: np.ndarray) -> np.ndarray:
+        """The contact impulses' generalised impulses G^T lambda (every finger's joints, then each body's
+        force and couple impulse) [N*s, N*m*s], from the end-of-step rates without contact `free`."""
+        dt, m = self.dt, len(self.contacts)
+        g = np.zeros((3 * m, free.size))
+        bias, mu, keys, self.directions = np.zeros(3 * m), np.zeros(m), [], []
+        frames = [chain.kin.frames(chain.q)[0] for chain in self.chains]  # joint positions, local x + i z
+        for a, (i, link, j, on_finger, on_other, normal, gap, friction) in enumerate(self.contacts):
+            frame, base = self.frames[i], self.bases[i]
+            t1 = np.cross(normal, frame[:, 1])  # in the finger's bending plane
+            if np.linalg.norm(t1) < 1e-9:
+                t1 = np.cross(normal, frame[:, 0])
+            t1 /= np.linalg.norm(t1)
+            directions = (normal, t1, np.cross(normal, t1))
+            self.directions.append(directions)
+            if link >= 0:  # the finger's joints i <= link move the point: velocity -i d per rate (local x + i z)
+                local = frame.T @ (on_finger - base)
+                d = (local[0] + 1j * local[2]) - frames[i][:link + 1]
+                lo = self.offsets[i]
+                for r, u in enumerate(directions):
+                    ul = frame.T @ u
+                    g[3 * a + r, lo:lo + link + 1] = (np.conj(ul[0] + 1j * ul[2]) * (-1j * d)).real
+            if j is not None:  # the body's point moves the other way: minus (u, r x u)
+                lo, lever = self.offsets[-1] + 6 * j, on_other - self.state[j][0]
+                for r, u in enumerate(directions):
+                    g[3 * a + r, lo:lo + 3] = -u
+                    g[3 * a + r, lo + 3:lo + 6] = -np.cross(lever, u)
+            bias[3 * a] = (gap if gap >= 0.0 else ERP * gap) / dt  # a gap may close within the step; overlap is pushed out
+            mu[a] = friction
+            keys.append((i, link, j))
+        response = np.zeros((free.size, 3 * m))
+        for i, chain in enumerate(self.chains):
+            lo, hi = self.offsets[i], self.offsets[i + 1]
+            response[lo:hi] = chain.lhs_inv @ g[:, lo:hi].T
+        for j, (mass, inertia) in enumerate(zip(self.mass, self.inertia)):
+            lo, rot = self.offsets[-1] + 6 * j, self.state[j][1]
+            response[lo:lo + 3] = g[:, lo:lo + 3].T / mass
+            response[lo + 3:lo + 6] = rot @ ((rot.T @ g[:, lo + 3:lo + 6].T) / inertia[:, None])
+        w, b = g @ response, g @ free + bias
+        lam = np.zeros(3 * m)
+        for a, key in enumerate(keys):
+            if key in self.warm:
+                lam[3 * a:3 * a + 3] = self.warm[key]
+        taken = self.pgs(w, b, mu, lam, PGS_SWEEPS, PGS_TOLERANCE)
+        self.sweeps = max(self.sweeps, taken)
+        self.unconverged += taken > PGS_SWEEPS
+        self.warm = {key: lam[3 * a:3 * a + 3].copy() for a, key in enumerate(keys)}
+        self._tally(lam)
+        return g.T @ lam
+
+    def _tally(self, lam) -> None:
+        """Add this step's force of each finger on the bodies (normal and friction parts) and on the obstacles [N]."""
+        dt = self.dt
+        for a, ((i, _, j, *_), (normal, t1, t2)) in enumerate(zip(self.contacts, self.directions)):
+            on_normal = -lam[3 * a] * normal / dt  # the finger pushes the other along -normal
+            on_friction = -(lam[3 * a + 1] * t1 + lam[3 * a + 2] * t2) / dt
+            if j is None:
+                self.on_obstacles[i] += on_normal + on_friction
+            else:
+                self.normal[i] += on_normal
+                self.friction[i] += on_friction
+
+    # ------------------------------------------------------------------ output
+
+    def observe(self) -> Observation:
+        """Finger 0's observation (world x, z), with every finger's FingerState and every body's BodyState."""
+        from scipy.spatial.transform import Rotation
+
+        scale = 1.0 / self.window if self.window else 0.0  # mean over the last advance()
+        states, first = [], None
+        for i, (chain, frame, base) in enumerate(zip(self.chains, self.frames, self.bases)):
+            obs = PybulletChain.observe(chain)
+            world = base[:, None] + frame[:, [0, 2]] @ np.vstack([obs.x_m, obs.z_m])
+            states.append(FingerState(obs.s_m, world[0], world[2], obs.tip_angle_rad, self.normal[i] * scale,
+                                      self.friction[i] * scale))
+            if first is None:
+                first = Observation(obs.s_m, world[0].copy(), world[2].copy(), obs.tip_angle_rad,
+                                    self.on_obstacles[0] * scale if self.obstacles else None,
+                                    curvature_s_m=obs.curvature_s_m, curvature_1pm=obs.curvature_1pm)
+        first.fingers = states
+        first.bodies = [BodyState(x.copy(), Rotation.from_matrix(rot).as_rotvec(), v.copy()) for x, rot, v, _ in self.state]
+        return first
+
+
+PGS_SWEEPS, PGS_TOLERANCE = 2000, 1e-10  # the coupled solve's sweep limit and relative change at which it stops
 
 
 # ----------------------------------------------------------------------------- FEM soft body
