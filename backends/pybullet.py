@@ -577,7 +577,7 @@ class PybulletChain(RodEngine):
             load = load + self._point_torques(t)
         rhs = self.joint_mass @ v + dt * (load - self.k_joint * q)
         if self.fluid and self.added_mass.any():
-            # the added mass' torque below uses the predicted acceleration: it must include the chain's
+            # the added mass' torque (_end_torques) uses the predicted acceleration: it must include the chain's
             # centrifugal torques, which Bullet applies itself (else against the structural mass alone,
             # 1 + m_a / mu times too strongly): J^T of -m J_dot v at the link centres
             spin = self.lengths * v.cumsum() ** 2 * e
