@@ -23,6 +23,9 @@ finds the impulses and the force of the finger on the boxes is the sum of getCon
 forces. With friction the implicit step solves Signorini–Coulomb itself (`_coulomb`, |T| <= mu N per
 contact) and the torques carry those impulses, Bullet's solve adding only its position correction;
 the reported force is the sum of both shares (docs/backends/pybullet.md, issue 29).
+
+Several fingers and free bodies (`Grasp`, issue 30): each finger is this chain built at its placement in
+one world, each body a Bullet body, and one Signorini–Coulomb solve per step couples them all.
 """
 from __future__ import annotations
 
