@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 
@@ -27,6 +28,10 @@ def test_publish_writes_tables_data_html_and_readme_summary(tmp_path):
     assert text.startswith("intro\n") and text.endswith("end\n") and "PLACEHOLDER-TEXT" not in text and summary.strip() in text
     page = (out / "index.html").read_text()
     assert "<table>" in page and "http://" not in page and "https://" not in page
+    # the run took every core by default, and the page says its timings include their contention
+    assert doc["manifest"]["workers"] == len(os.sched_getaffinity(0))
+    assert ("cases ran at a time" in page) == (doc["manifest"]["workers"] > 1)
+    assert ("cases ran at a time" in (out / "README.md").read_text()) == (doc["manifest"]["workers"] > 1)
 
 
 def test_markdown_blocks_become_tables_and_paragraphs():

@@ -24,3 +24,10 @@ def test_a_force_the_engine_could_not_measure_reads_not_reported():
     assert cell(record, "tip_angle_error_pct") == fmt("tip_angle_error_pct", 1.0)
     free = {"status": "ok", "metrics": {"contact_force_n": None, "contact_force_ref_n": None, "contact_force_error_pct": None}}
     assert cell(free, "contact_force_error_pct") == "—"  # no contact in the scenario: nothing to report
+
+
+def test_the_report_says_when_its_timings_include_other_cases_contention():
+    assert report.concurrency_note({"workers": 1, "cpu_count": 2}) == ""
+    assert report.concurrency_note({"workers": None}) == ""  # a Dask run: no local worker count
+    note = report.concurrency_note({"workers": 2, "cpu_count": 2})
+    assert "2 cases ran at a time on 2 cores" in note and "--workers 1" in note

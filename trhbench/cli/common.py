@@ -21,9 +21,10 @@ class UsageError(ValueError):
 
 def add_execution_options(p, default_workers: int | None) -> None:
     """--workers, --scheduler, --resume and --force, shared by `bench run` and `bench sweep`."""
-    shown = "1, or every core with --quick" if default_workers is None else default_workers
+    shown = "every core" if default_workers is None else default_workers
     p.add_argument("--workers", type=int, default=default_workers,
-                   help=f"cases at once on this machine (default {shown}; 1 keeps timings clean)")
+                   help=f"cases at once on this machine (default {shown}; 1 keeps timings clean: with more, each "
+                        "case's wall time and RTF include the others' contention, and the report says so)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="send the cases to a Dask distributed scheduler, e.g. tcp://10.0.0.1:8786 (--workers is then ignored)")
     p.add_argument("--resume", metavar="DIR", help="skip the cases already finished in DIR and run the rest into DIR "
@@ -113,10 +114,18 @@ def check_timeout(value, where: str = "--timeout") -> float:
     return float(value)
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
 def check_execution(args) -> None:
     """--workers and --scheduler checked before any work (--workers defaults from --quick)."""
-    if args.workers is None:  # a quick pass is a smoke test: its timings are not for comparing
-        args.workers = (os.cpu_count() or 1) if args.quick else 1
+    if args.workers is None:  # the main command uses the machine; clean timings are asked for with --workers 1
+        args.workers = usable_cores()
     if args.workers < 1:
         raise UsageError(f"--workers {args.workers}: expected at least 1")
     from trhbench.run import runner

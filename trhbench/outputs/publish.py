@@ -91,7 +91,8 @@ def _manifest_lines(doc: dict) -> list[str]:
     versions = ", ".join(f"{k} {v}" for k, v in info.get("versions", {}).items() if v)
     return [f"- produced by: `{info.get('command')}`",
             f"- {_commit(info)}, {info.get('date_utc')}",
-            f"- machine: {info.get('cpu')}, {info.get('cpu_count')} cores, Python {info.get('python')}",
+            f"- machine: {info.get('cpu')}, {info.get('cpu_count')} cores, Python {info.get('python')}"
+            + report.concurrency_note(info),
             f"- versions: {versions}"]
 
 

@@ -79,6 +79,15 @@ def partial_note(doc: dict) -> list[str]:
     return lines
 
 
+def concurrency_note(info: dict) -> str:
+    """' N cases ran at a time ...' when the run's timings include its workers' contention, else ''."""
+    workers = info.get("workers")
+    if not isinstance(workers, int) or workers < 2:
+        return ""
+    return (f" {workers} cases ran at a time on {info.get('cpu_count')} cores: each wall time and RTF includes "
+            "their contention (`--workers 1` for clean timings).")
+
+
 def markdown(doc: dict, notes=()) -> str:
     """The whole report: manifest summary, then a table per scenario; `notes` (plots left out, ...) last."""
     from trhbench.outputs import plots
@@ -91,7 +100,8 @@ def markdown(doc: dict, notes=()) -> str:
            "- versions: " + ", ".join(f"{k} {v}" for k, v in info.get("versions", {}).items() if v), "",
            "Final-state errors are against the planar elastica at the final load, trajectory errors (traj, "
            "max dev, peak) against the dynamic reference (see docs/metrics.md). "
-           "RTF = simulated time / stepping wall time; setup (model build, JIT, meshing) is apart.", ""]
+           "RTF = simulated time / stepping wall time; setup (model build, JIT, meshing) is apart."
+           + concurrency_note(info), ""]
     for scenario in plots.scenario_order(doc):
         records, ref = plots.records_of(doc, scenario), plots.reference_of(doc, scenario)
         out += [f"## {scenario}", ""]
