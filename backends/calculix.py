@@ -62,9 +62,6 @@ class CalculixSolid(Backend):
         "max_iterations": Integer(20, "most ccx runs of the secant on the tip rotation", ge=1, le=100),
         "contact_stiffness": Quantity(20.0, "contact penalty slope as a multiple of E / element size",
                                       units.NONE, gt=0),
-        "edge_rounding": Quantity(0.05, "radius of the boxes' edges along y, as a fraction of the finger's "
-                                  "thickness (0: sharp, one C3D8 a box)", units.NONE, ge=0),
-        "edge_segments": Integer(32, "facets of each rounded box edge (a quarter circle)", ge=1, le=1000),
         "initial_increment": Quantity(0.25, "first increment as a fraction of each step", units.NONE,
                                       gt=0, le=1),
         "threads": Integer(1, "OMP_NUM_THREADS of ccx", ge=1, le=256),
@@ -225,8 +222,7 @@ class CalculixSolid(Backend):
     def _run_ccx(self, rotations):
         """Run ccx with the tip rotations [rad] of the steps; returns the states and the reaction
         moments about +y [N*m] at the tip, shape (steps,)."""
-        opts = {**self.settings, "dialect": "calculix", "control": "rotation",
-                "edge_radius": self.settings["edge_rounding"] * self.scenario.finger.thickness}
+        opts = {**self.settings, "dialect": "calculix", "control": "rotation"}
         forces = abaqus.load_magnitudes(self.scenario, self.step_times)
         lines, ids = abaqus.deck_lines(self.scenario, self.mesh, rotations, opts, forces)
         self.ccx_runs += 1

@@ -26,8 +26,7 @@ MATERIALS = ("linear", "neo_hooke")
 DIALECTS = ("calculix", "abaqus")
 DEFAULTS = {"element": "C3D8I", "elements_length": 40, "elements_width": 2, "elements_thickness": 4,
             "material": "linear", "solve_times": 5, "contact_stiffness": 20.0,
-            "initial_increment": 0.25, "dialect": "abaqus", "control": "moment", "edge_radius": 0.0,
-            "edge_segments": 32}
+            "initial_increment": 0.25, "dialect": "abaqus", "control": "moment"}
 # C3D20 corner order (xi, eta, zeta) then the midside nodes of edges 1-2, 2-3, 3-4, 4-1, 5-6, ...
 _CORNERS = ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1))
 _EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
@@ -115,35 +114,6 @@ def _box_nodes(obstacle) -> np.ndarray:
     return centre + (2 * np.array(_CORNERS) - 1) * half
 
 
-def box_profile(obstacle, radius: float, segments: int) -> np.ndarray:
-    """The box's x-z outline with its four edges along y rounded to `radius` [m] (clipped to half
-    the smaller side), `segments` facets a quarter circle, counterclockwise (x right, z up) from
-    the +x face; shape (4 (segments + 1), 2) [m]."""
-    centre, half = np.asarray(obstacle.position, float)[[0, 2]], np.asarray(obstacle.size, float)[[0, 2]] / 2
-    r = min(radius, 0.5 * float(half.min()))
-    points = []
-    for q, (sx, sz) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
-        corner = centre + (half - r) * (sx, sz)
-        phi = q * np.pi / 2 + np.linspace(0.0, np.pi / 2, segments + 1)
-        points += [corner + r * np.array([math.cos(p), math.sin(p)]) for p in phi]
-    return np.array(points)
-
-
-def rounded_box(obstacle, radius: float, segments: int) -> tuple[np.ndarray, np.ndarray]:
-    """A box whose edges along y are rounded (`box_profile`), as one layer of C3D6 wedges fanned
-    from the outline's centre: node positions, shape (2 (m + 1), 3) [m] (centre then outline at
-    y_min, the same at y_max), and the wedges' node rows (0-based), shape (m, 6); each wedge's face
-    S4 is an outline facet, S1 and S2 its ends at y_min and y_max."""
-    outline = box_profile(obstacle, radius, segments)
-    y0, y1 = obstacle.position[1] - obstacle.size[1] / 2, obstacle.position[1] + obstacle.size[1] / 2
-    ring = np.vstack([np.asarray(obstacle.position, float)[[0, 2]], outline])
-    xyz = np.vstack([np.column_stack([ring[:, 0], np.full(len(ring), y), ring[:, 1]]) for y in (y0, y1)])
-    m, top = len(outline), len(ring)
-    # (centre, p_k+1, p_k): clockwise in x-z, so the bottom triangle's normal points to +y (positive volume)
-    wedges = [(0, 1 + (k + 1) % m, 1 + k, top, top + 1 + (k + 1) % m, top + 1 + k) for k in range(m)]
-    return xyz, np.array(wedges, int)
-
-
 def _finger_surface(mesh: FingerMesh, tip_face: bool = True) -> list[str]:
     """Element-face surface of the finger's outside except the clamped base (and, with tip_face
     False, the end face, which a rounded tip's cap covers) (contact slave)."""
@@ -200,19 +170,18 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict, forc
     one row per step, the magnitudes [N] of the scenario's dead [[loads]] at the step's end."""
     dialect = settings["dialect"]
     obstacle_first = mesh.n_nodes + 1
-    boxes = [_box_model(ob, settings) for ob in scenario.obstacles]
-    ref = obstacle_first + sum(len(xyz) for xyz, _ in boxes)
+    ref = obstacle_first + 8 * len(scenario.obstacles)
     rot = ref + 1 if dialect == "calculix" else ref
     cap = tip_cap(mesh, scenario.finger) if _rounded(scenario) else np.zeros((0, 3))
     cap_nodes = list(range(rot + 1, rot + 1 + len(cap)))
     wedges = cap_elements(cap_nodes) if len(cap) else np.zeros((0, 6), int)
-    first_wedge = len(mesh.elements) + sum(len(e) for _, e in boxes) + 1
+    first_wedge = len(mesh.elements) + len(scenario.obstacles) + 1
     ids = DeckIds(ref, rot, [f"OBST{i + 1}" for i in range(len(scenario.obstacles))], cap_nodes,
                   list(range(first_wedge, first_wedge + len(wedges))))
     lines = ["*HEADING", f"trhbench {scenario.id} spec {scenario.spec_hash} ({dialect} dialect, SI units)"]
-    lines += _nodes(scenario, mesh, dialect, cap, [xyz for xyz, _ in boxes])
+    lines += _nodes(scenario, mesh, dialect, cap)
     lines += [f"*ELEMENT, TYPE={mesh.element}, ELSET=FINGER", *_element_lines(1, mesh.elements)]
-    lines += _obstacle_model(boxes, mesh, obstacle_first)
+    lines += _obstacle_model(scenario, mesh, obstacle_first)
     if len(wedges):  # the rounded cap: rigid with the tip, outside ELSET FINGER (no weight, not reported)
         lines += ["*ELEMENT, TYPE=C3D6, ELSET=CAP", *_element_lines(first_wedge, wedges)]
     tip = mesh.nodes_where(0, mesh.shape[0] * mesh.step)
@@ -268,35 +237,24 @@ def _point_loads(scenario: Scenario, shares: list, magnitudes) -> list[str]:
     return lines
 
 
-def _nodes(scenario: Scenario, mesh: FingerMesh, dialect: str, cap, box_nodes: list) -> list[str]:
-    """All nodes: finger, boxes, the tip's reference (and CalculiX rotation) node, the cap."""
+def _nodes(scenario: Scenario, mesh: FingerMesh, dialect: str, cap) -> list[str]:
+    """All nodes: finger, box corners, the tip's reference (and CalculiX rotation) node, the cap."""
     extra = [(scenario.finger.length, 0.0, 0.0)] * (2 if dialect == "calculix" else 1)
-    xyz = np.vstack([mesh.coords, *box_nodes, extra, cap])
+    xyz = np.vstack([mesh.coords, *[_box_nodes(ob) for ob in scenario.obstacles], extra, cap])
     return ["*NODE"] + [f"{n}, {x:.12g}, {y:.12g}, {z:.12g}" for n, (x, y, z) in enumerate(xyz, start=1)]
 
 
-def _box_model(obstacle, settings: dict) -> tuple[np.ndarray, np.ndarray]:
-    """A box's nodes [m] and elements (0-based rows): one C3D8, or with settings["edge_radius"] > 0
-    [m] the wedges of `rounded_box` with settings["edge_segments"] facets a rounded edge."""
-    radius = settings.get("edge_radius", 0.0)
-    if radius <= 0.0:
-        return _box_nodes(obstacle), np.arange(8)[None, :]
-    return rounded_box(obstacle, radius, settings.get("edge_segments", DEFAULTS["edge_segments"]))
-
-
-def _obstacle_model(boxes: list, mesh: FingerMesh, first_node: int) -> list[str]:
-    """Each box's fully fixed elements (so rigid); their outer faces are the contact master: a
-    C3D8's six, a rounded box's facets (S4) and ends (S1, S2)."""
+def _obstacle_model(scenario: Scenario, mesh: FingerMesh, first_node: int) -> list[str]:
+    """One fully fixed C3D8 element per box (its faces are the contact master; fixed, so rigid)."""
     lines = []
-    node, eid = first_node, len(mesh.elements) + 1
-    for i, (xyz, elements) in enumerate(boxes):
-        kind, faces = ("C3D8", _FACES) if elements.shape[1] == 8 else ("C3D6", ("S1", "S2", "S4"))
-        lines += [f"*ELEMENT, TYPE={kind}, ELSET=OBSTE{i + 1}", *_element_lines(eid, elements + node)]
-        lines += nset(f"OBST{i + 1}", range(node, node + len(xyz)))
+    n_elem = len(mesh.elements)
+    for i, _ in enumerate(scenario.obstacles):
+        nodes = range(first_node + 8 * i, first_node + 8 * i + 8)
+        eid = n_elem + 1 + i
+        lines += [f"*ELEMENT, TYPE=C3D8, ELSET=OBSTE{i + 1}", _element_lines(eid, [nodes])[0]]
+        lines += nset(f"OBST{i + 1}", nodes)
         lines += [f"*SOLID SECTION, ELSET=OBSTE{i + 1}, MATERIAL=TPU"]
-        lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT"]
-        lines += [f"{e}, {f}" for e in range(eid, eid + len(elements)) for f in faces]
-        node, eid = node + len(xyz), eid + len(elements)
+        lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT"] + [f"{eid}, {s}" for s in _FACES]
     return lines
 
 
