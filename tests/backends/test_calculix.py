@@ -58,7 +58,12 @@ def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
         assert len(mesh.point_sets["BASE"]) == 3 * 3
     grasp = meshio.read(abaqus.write_deck(spec.load(spec.resolve("grasp_cube")), tmp_path / "grasp.inp",
                                           elements_length=10, elements_thickness=2), file_format="abaqus")
-    assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, 1, 2 * 16]  # finger, fixed cube, rounded cap
+    finger, cube = (g := spec.load(spec.resolve("grasp_cube"))).finger, g.obstacles[0]
+    spacing = (finger.length / 10, finger.width / 2, finger.length / 10)  # the finger's element sides
+    cells = [int(np.ceil(size / d)) for size, d in zip(cube.size, spacing)]
+    assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, np.prod(cells), 2 * 16]  # finger, cube, cap
+    cube_points = grasp.points[np.unique(grasp.cells[1].data)]
+    assert np.allclose(cube_points.max(axis=0) - cube_points.min(axis=0), cube.size)  # the grid spans the box
     assert np.allclose(grasp.points[grasp.cells[1].data[0]].min(axis=0), [0.025, -0.02, -0.11])
     square = dataclasses.replace(grasp_sc := spec.load(spec.resolve("grasp_cube")),
                                  finger=dataclasses.replace(grasp_sc.finger, tip="square"))

@@ -5,8 +5,8 @@ Shared by the `calculix` backend (dialect "calculix", run by ccx) and `bench exp
 (`write_deck`, dialect "abaqus" by default). The two dialects differ only in the *FRICTION data
 line (CalculiX needs a stick slope); see docs/backends/calculix.md.
 
-Node numbering: finger nodes first, then per obstacle its 8 corner nodes, all in one *NODE block
-(meshio reads only one). SI units throughout.
+Node numbering: finger nodes first, then per obstacle the nodes of its hex grid (`box_cells`), all
+in one *NODE block (meshio reads only one). SI units throughout.
 """
 from __future__ import annotations
 
@@ -108,23 +108,37 @@ def nset(name: str, ids) -> list[str]:
     return [f"*NSET, NSET={name}", *_id_lines(ids)]
 
 
-def _box_nodes(obstacle) -> np.ndarray:
-    """Corner positions of a box obstacle in C3D8 order, shape (8, 3) [m]."""
-    centre, half = np.asarray(obstacle.position), np.asarray(obstacle.size) / 2
-    return centre + (2 * np.array(_CORNERS) - 1) * half
+def box_mesh(obstacle, cells) -> tuple[np.ndarray, np.ndarray]:
+    """A box obstacle as a structured grid of `cells` (nx, ny, nz) C3D8 hexahedra: node positions,
+    shape (n, 3) [m], and each hex's node rows (0-based) in C3D8 order, shape (e, 8)."""
+    centre, half = np.asarray(obstacle.position, float), np.asarray(obstacle.size, float) / 2
+    axes = [np.linspace(c - h, c + h, n + 1) for c, h, n in zip(centre, half, cells)]
+    xyz = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    row = lambda i, j, k: (i * (cells[1] + 1) + j) * (cells[2] + 1) + k
+    hexes = [[row(i + a, j + b, k + c) for a, b, c in _CORNERS]
+             for i in range(cells[0]) for j in range(cells[1]) for k in range(cells[2])]
+    return xyz, np.array(hexes, int)
 
 
-def _finger_surface(mesh: FingerMesh, tip_face: bool = True) -> list[str]:
-    """Element-face surface of the finger's outside except the clamped base (and, with tip_face
-    False, the end face, which a rounded tip's cap covers) (contact slave)."""
+def box_cells(obstacle, mesh: "FingerMesh", finger) -> tuple[int, int, int]:
+    """Hexahedra per axis of a box obstacle: faces no larger than the finger's elements (x and z at
+    its element length, y at its element width), so the box can be a slave of the finger's body."""
+    nx, ny, _ = mesh.shape
+    spacing = (finger.length / nx, finger.width / ny, finger.length / nx)
+    return tuple(max(1, math.ceil(size / d - 1e-9)) for size, d in zip(obstacle.size, spacing))
+
+
+def _finger_surface(mesh: FingerMesh, tip_face: bool = True, body: bool = True) -> list[str]:
+    """Element faces of the finger's outside except the clamped base: its body (the four long
+    sides, with body True) and its end face (with tip_face True; a rounded tip's cap covers it)."""
     nx, ny, nz = mesh.shape
     lines = []
     for e, (i, j, k) in enumerate(mesh.cells, start=1):
         for label, (axis, side) in _FACES.items():
             index, n = (i, j, k)[axis], (nx, ny, nz)[axis]
-            if axis == 0 and side == 1 and not tip_face:
+            if (axis == 0 and not (side == 1 and tip_face)) or (axis != 0 and not body):
                 continue
-            if (side == 1 and index == n - 1) or (side == 0 and index == 0 and axis != 0):
+            if (side == 1 and index == n - 1) or (side == 0 and index == 0):
                 lines.append(f"{e}, {label}")
     return lines
 
@@ -170,18 +184,19 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict, forc
     one row per step, the magnitudes [N] of the scenario's dead [[loads]] at the step's end."""
     dialect = settings["dialect"]
     obstacle_first = mesh.n_nodes + 1
-    ref = obstacle_first + 8 * len(scenario.obstacles)
+    boxes = [box_mesh(ob, box_cells(ob, mesh, scenario.finger)) for ob in scenario.obstacles]
+    ref = obstacle_first + sum(len(xyz) for xyz, _ in boxes)
     rot = ref + 1 if dialect == "calculix" else ref
     cap = tip_cap(mesh, scenario.finger) if _rounded(scenario) else np.zeros((0, 3))
     cap_nodes = list(range(rot + 1, rot + 1 + len(cap)))
     wedges = cap_elements(cap_nodes) if len(cap) else np.zeros((0, 6), int)
-    first_wedge = len(mesh.elements) + len(scenario.obstacles) + 1
+    first_wedge = len(mesh.elements) + sum(len(h) for _, h in boxes) + 1
     ids = DeckIds(ref, rot, [f"OBST{i + 1}" for i in range(len(scenario.obstacles))], cap_nodes,
                   list(range(first_wedge, first_wedge + len(wedges))))
     lines = ["*HEADING", f"trhbench {scenario.id} spec {scenario.spec_hash} ({dialect} dialect, SI units)"]
-    lines += _nodes(scenario, mesh, dialect, cap)
+    lines += _nodes(scenario, mesh, dialect, cap, [xyz for xyz, _ in boxes])
     lines += [f"*ELEMENT, TYPE={mesh.element}, ELSET=FINGER", *_element_lines(1, mesh.elements)]
-    lines += _obstacle_model(scenario, mesh, obstacle_first)
+    lines += _obstacle_model(boxes, mesh, obstacle_first)
     if len(wedges):  # the rounded cap: rigid with the tip, outside ELSET FINGER (no weight, not reported)
         lines += ["*ELEMENT, TYPE=C3D6, ELSET=CAP", *_element_lines(first_wedge, wedges)]
     tip = mesh.nodes_where(0, mesh.shape[0] * mesh.step)
@@ -237,25 +252,40 @@ def _point_loads(scenario: Scenario, shares: list, magnitudes) -> list[str]:
     return lines
 
 
-def _nodes(scenario: Scenario, mesh: FingerMesh, dialect: str, cap) -> list[str]:
-    """All nodes: finger, box corners, the tip's reference (and CalculiX rotation) node, the cap."""
+def _nodes(scenario: Scenario, mesh: FingerMesh, dialect: str, cap, box_nodes: list) -> list[str]:
+    """All nodes: finger, the boxes' grids, the tip's reference (and CalculiX rotation) node, the cap."""
     extra = [(scenario.finger.length, 0.0, 0.0)] * (2 if dialect == "calculix" else 1)
-    xyz = np.vstack([mesh.coords, *[_box_nodes(ob) for ob in scenario.obstacles], extra, cap])
+    xyz = np.vstack([mesh.coords, *box_nodes, extra, cap])
     return ["*NODE"] + [f"{n}, {x:.12g}, {y:.12g}, {z:.12g}" for n, (x, y, z) in enumerate(xyz, start=1)]
 
 
-def _obstacle_model(scenario: Scenario, mesh: FingerMesh, first_node: int) -> list[str]:
-    """One fully fixed C3D8 element per box (its faces are the contact master; fixed, so rigid)."""
+def _obstacle_model(boxes: list, mesh: FingerMesh, first_node: int) -> list[str]:
+    """Each box as a grid of fully fixed C3D8 elements (so rigid); its outer faces are its contact
+    surface, twice: OBSTM (master of the finger's tip) and OBSTS (slave of the finger's body)."""
     lines = []
-    n_elem = len(mesh.elements)
-    for i, _ in enumerate(scenario.obstacles):
-        nodes = range(first_node + 8 * i, first_node + 8 * i + 8)
-        eid = n_elem + 1 + i
-        lines += [f"*ELEMENT, TYPE=C3D8, ELSET=OBSTE{i + 1}", _element_lines(eid, [nodes])[0]]
-        lines += nset(f"OBST{i + 1}", nodes)
+    node, eid = first_node, len(mesh.elements) + 1
+    for i, (xyz, hexes) in enumerate(boxes):
+        lines += [f"*ELEMENT, TYPE=C3D8, ELSET=OBSTE{i + 1}", *_element_lines(eid, hexes + node)]
+        lines += nset(f"OBST{i + 1}", range(node, node + len(xyz)))
         lines += [f"*SOLID SECTION, ELSET=OBSTE{i + 1}, MATERIAL=TPU"]
-        lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT"] + [f"{eid}, {s}" for s in _FACES]
+        faces = _outer_faces(eid, hexes, xyz)
+        for name in (f"OBSTM{i + 1}", f"OBSTS{i + 1}"):
+            lines += [f"*SURFACE, NAME={name}, TYPE=ELEMENT", *faces]
+        node, eid = node + len(xyz), eid + len(hexes)
     return lines
+
+
+def _outer_faces(first_id: int, hexes, xyz) -> list[str]:
+    """'element, Sn' of the hex faces on the outside of a box grid."""
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    out = []
+    for n, conn in enumerate(hexes):
+        corner0, corner6 = xyz[conn[0]], xyz[conn[6]]
+        for label, (axis, side) in _FACES.items():
+            coord = (corner6 if side else corner0)[axis]
+            if math.isclose(coord, (hi if side else lo)[axis], abs_tol=1e-12):
+                out.append(f"{first_id + n}, {label}")
+    return out
 
 
 def _rigid_tip(ids: "DeckIds", dialect: str) -> list[str]:
@@ -320,13 +350,17 @@ def cap_elements(cap_nodes: list, segments: int = CAP_SEGMENTS) -> np.ndarray:
 
 
 def _slave_surface(mesh: FingerMesh, ids: "DeckIds") -> list[str]:
-    """FINGERS, the finger's contact surface (surface to surface): its outer element faces, and with
-    a rounded tip the cap's arc faces in place of the end face."""
-    lines = ["*SURFACE, NAME=FINGERS, TYPE=ELEMENT", *_finger_surface(mesh, tip_face=not ids.cap_elements)]
-    return lines + [f"{e}, S4" for e in ids.cap_elements]
+    """The finger's contact surfaces (surface to surface): FINGERT, its tip (the end face, or with a
+    rounded tip the cap's arc faces), and FINGERB, its body (the long sides)."""
+    tip = ["*SURFACE, NAME=FINGERT, TYPE=ELEMENT"]
+    tip += [f"{e}, S4" for e in ids.cap_elements] if ids.cap_elements else _finger_surface(mesh, body=False)
+    return tip + ["*SURFACE, NAME=FINGERB, TYPE=ELEMENT", *_finger_surface(mesh, tip_face=False)]
 
 
 def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds") -> list[str]:
+    """Two contact pairs a box, as ccx pushes along the master's normal: the tip (slave) on the box
+    (master), whose face is flat where a tip lands on it; the box (slave, its grid) on the finger's
+    body (master), whose normal is the right one where the body lies across a box edge."""
     if not scenario.obstacles:
         return []
     nx, ny, nz = mesh.shape
@@ -334,8 +368,9 @@ def _contact(scenario: Scenario, mesh: FingerMesh, settings: dict, ids: "DeckIds
     slope = settings["contact_stiffness"] * scenario.finger.youngs_modulus / size  # penalty slope
     lines = _slave_surface(mesh, ids)
     for i, ob in enumerate(scenario.obstacles):
-        lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE=SURFACE TO SURFACE", f"FINGERS, OBSTS{i + 1}",
-                  f"*SURFACE INTERACTION, NAME=SI{i + 1}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR",
+        for pair in (f"FINGERT, OBSTM{i + 1}", f"OBSTS{i + 1}, FINGERB"):
+            lines += [f"*CONTACT PAIR, INTERACTION=SI{i + 1}, TYPE=SURFACE TO SURFACE", pair]
+        lines += [f"*SURFACE INTERACTION, NAME=SI{i + 1}", "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR",
                   f"{slope:.6g}"]
         if ob.friction > 0:
             # CalculiX needs the stick slope (shear stress per slip) on the data line; Abaqus infers it
