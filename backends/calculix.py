@@ -38,12 +38,10 @@ class CalculixSolid(Backend):
     validation_subset = 5  # bench validate: the first 5 cases of each family (about 20 s a case at the defaults)
     # claims on the 90th percentile, measured on seed 1 (5 cases a family) at the defaults, with 25 % margin
     # rounded up: the solid at nu > 0 is stiffer than the beam (median 3.8 %: docs/backends/calculix.md)
-    validation_claims = claims(tip=dict(free_bending=7, hydrostatics=7))
+    validation_claims = claims(tip=dict(free_bending=7, hydrostatics=7, narrow_support=7, frictional_support=7),
+                               force=dict(narrow_support=5, frictional_support=4))
     validation_unsupported = {
         "motion_in_fluid": "quasi-static: no inertia, drag or added mass (traj RMS 11 % median on seed 1); only the settled state compares",
-        "narrow_support": "ccx misses the edge in 1 of 5 seed-1 cases (F = 0, tip +195 %) and over-reads another (+32 %): "
-                          "docs/backends/calculix.md, contact families",
-        "frictional_support": "on 2 of 5 seed-1 edges F reads +36 % and +98 % (tip -15 %): docs/backends/calculix.md, contact families",
         "tip_on_face": "ccx finds no contact in 2 of 5 seed-1 cases (F = 0, the finger ends past the face at its free angle, "
                        "tip +36 %), also at 5 % increments: docs/backends/calculix.md, contact families",
         "frictional_tip": "ccx finds no contact in 1 of 5 seed-1 cases (F = 0, tip +40 %); the others read F -6 % to -11 %: "
