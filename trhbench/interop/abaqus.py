@@ -190,7 +190,7 @@ def deck_lines(scenario: Scenario, mesh: FingerMesh, loads, settings: dict, forc
     cap = tip_cap(mesh, scenario.finger) if _rounded(scenario) else np.zeros((0, 3))
     cap_nodes = list(range(rot + 1, rot + 1 + len(cap)))
     wedges = cap_elements(cap_nodes) if len(cap) else np.zeros((0, 6), int)
-    first_wedge = len(mesh.elements) + sum(len(h) for _, h in boxes) + 1
+    first_wedge = len(mesh.elements) + sum(len(h) + 1 for _, h in boxes) + 1  # + 1: a box's hull
     ids = DeckIds(ref, rot, [f"OBST{i + 1}" for i in range(len(scenario.obstacles))], cap_nodes,
                   list(range(first_wedge, first_wedge + len(wedges))))
     lines = ["*HEADING", f"trhbench {scenario.id} spec {scenario.spec_hash} ({dialect} dialect, SI units)"]
@@ -260,19 +260,29 @@ def _nodes(scenario: Scenario, mesh: FingerMesh, dialect: str, cap, box_nodes: l
 
 
 def _obstacle_model(boxes: list, mesh: FingerMesh, first_node: int) -> list[str]:
-    """Each box as a grid of fully fixed C3D8 elements (so rigid); its outer faces are its contact
-    surface, twice: OBSTM (master of the finger's tip) and OBSTS (slave of the finger's body)."""
+    """Each box, fully fixed (so rigid), twice over its corners: as a grid of C3D8 elements whose
+    outer faces are OBSTS (slave of the finger's body), and as one C3D8 on its corners whose faces
+    are OBSTM (master of the finger's tip)."""
     lines = []
     node, eid = first_node, len(mesh.elements) + 1
     for i, (xyz, hexes) in enumerate(boxes):
+        hull = eid + len(hexes)
         lines += [f"*ELEMENT, TYPE=C3D8, ELSET=OBSTE{i + 1}", *_element_lines(eid, hexes + node)]
+        lines += _element_lines(hull, [_hull(xyz) + node])
         lines += nset(f"OBST{i + 1}", range(node, node + len(xyz)))
         lines += [f"*SOLID SECTION, ELSET=OBSTE{i + 1}, MATERIAL=TPU"]
-        faces = _outer_faces(eid, hexes, xyz)
-        for name in (f"OBSTM{i + 1}", f"OBSTS{i + 1}"):
-            lines += [f"*SURFACE, NAME={name}, TYPE=ELEMENT", *faces]
-        node, eid = node + len(xyz), eid + len(hexes)
+        # one face a side: the tip slides on a face without crossing master-face boundaries
+        lines += [f"*SURFACE, NAME=OBSTM{i + 1}, TYPE=ELEMENT"] + [f"{hull}, {s}" for s in _FACES]
+        lines += [f"*SURFACE, NAME=OBSTS{i + 1}, TYPE=ELEMENT", *_outer_faces(eid, hexes, xyz)]
+        node, eid = node + len(xyz), hull + 1
     return lines
+
+
+def _hull(xyz) -> np.ndarray:
+    """Rows of a box grid's 8 corner nodes in C3D8 order."""
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    corner = lambda c: int(np.argmin(np.abs(xyz - np.where(np.array(c), hi, lo)).sum(axis=1)))
+    return np.array([corner(c) for c in _CORNERS], int)
 
 
 def _outer_faces(first_id: int, hexes, xyz) -> list[str]:
