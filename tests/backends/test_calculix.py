@@ -61,9 +61,12 @@ def test_exported_deck_round_trips_through_meshio_and_runs_in_ccx(tmp_path):
     finger, cube = (g := spec.load(spec.resolve("grasp_cube"))).finger, g.obstacles[0]
     spacing = (finger.length / 10, finger.width / 2, finger.length / 10)  # the finger's element sides
     cells = [int(np.ceil(size / d)) for size, d in zip(cube.size, spacing)]
-    assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, np.prod(cells), 2 * 16]  # finger, cube, cap
+    # finger; cube: its grid and one hull element on its corners (the tip's master); cap
+    assert [len(block.data) for block in grasp.cells] == [10 * 2 * 2, np.prod(cells) + 1, 2 * 16]
     cube_points = grasp.points[np.unique(grasp.cells[1].data)]
     assert np.allclose(cube_points.max(axis=0) - cube_points.min(axis=0), cube.size)  # the grid spans the box
+    hull = grasp.points[grasp.cells[1].data[-1]]
+    assert np.allclose(hull.max(axis=0) - hull.min(axis=0), cube.size)  # and so does its hull
     assert np.allclose(grasp.points[grasp.cells[1].data[0]].min(axis=0), [0.025, -0.02, -0.11])
     square = dataclasses.replace(grasp_sc := spec.load(spec.resolve("grasp_cube")),
                                  finger=dataclasses.replace(grasp_sc.finger, tip="square"))
