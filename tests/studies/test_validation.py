@@ -61,6 +61,18 @@ def test_summary_statistics_counts_and_blow_ups(monkeypatch):
         "free_bending x tip_angle_error_pct: 12 > 10 x 1 (free_bending_1_9-v1)"]
 
 
+def test_the_tables_keep_the_families_and_the_registrys_order_whatever_order_records_were_merged_in():
+    # records merged from several runs: a later run's backend and family first
+    recs = [_record("tip_on_face_2_0-v1", "pymunk", tip_angle_error_pct=0.1),
+            _record("free_bending_2_0-v1", "calculix", tip_angle_error_pct=0.2),
+            _record("free_bending_2_0-v1", "zz_plugin", tip_angle_error_pct=0.2),
+            _record("free_bending_2_0-v1", "analytic", tip_angle_error_pct=0.0),
+            _record("narrow_support_2_0-v1", "pymunk", tip_angle_error_pct=0.1)]
+    summary = validation.summarise(recs)
+    assert list(summary) == ["free_bending", "narrow_support", "tip_on_face"]
+    assert list(summary["free_bending"]) == ["analytic", "calculix", "zz_plugin"]
+
+
 def test_bench_validate_writes_tables_scenarios_and_resumes(tmp_path):
     out = tmp_path / "v"
     proc = bench("validate", "--family", "free_bending", "--n", "2", "--backend", "analytic", "--backend", "crash",

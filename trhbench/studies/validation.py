@@ -86,7 +86,14 @@ def summarise(records: list[dict]) -> dict:
             row["reasons"] = sorted(x for x in row["reasons"] if x)
             row["claims"] = {name: claim(backend, fam, name) for name in families.FAMILIES[fam].scored}
             row["declared_unsupported"] = declared_unsupported(backend, fam)
-    return out
+    # the families' and the registry's order, whatever order the records were merged in
+    return {fam: dict(sorted(out[fam].items(), key=lambda kv: _rank(list(registry.BACKENDS), kv[0])))
+            for fam in sorted(out, key=lambda f: _rank(list(families.FAMILIES), f))}
+
+
+def _rank(order: list[str], name: str) -> tuple:
+    """Sort key: the name's place in order, names not in it after, alphabetically."""
+    return (order.index(name), "") if name in order else (len(order), name)
 
 
 def _stats(values: list[float]) -> dict:
