@@ -12,7 +12,7 @@ from trhbench.metrics import registry
 from trhbench.physics import bodies as solids
 from trhbench.reference import Reference
 from trhbench.run.simulate import simulate
-from trhbench.testing.grasp import force_balance_residual
+from trhbench.testing.grasp import fingers_lift, force_balance_residual, turned_finger_mismatch
 from trhbench.testing.scenarios import make
 
 pytest.importorskip("mujoco")
@@ -68,12 +68,9 @@ def test_the_rod_holds_the_sphere_with_three_equal_fingers(hand):
     m = registry.compute(sc, hand.frames, hand.timing(), Reference(reference.static(sc)))
     assert m["held"] is True and m["held_ref"] is None and m["drop_time_s"] is None and m["not_settled"] is None
     assert all(f["tip_angle_rad"] > 0.5 for f in fingers)
-    turn = np.array([[C, -S, 0], [S, C, 0], [0, 0, 1]])
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        assert fingers[a]["tip_angle_rad"] == pytest.approx(fingers[b]["tip_angle_rad"], rel=1e-7)
-        for key in ("normal_force_n", "tangential_force_n"):
-            assert np.allclose(turn @ np.asarray(fingers[a][key]), fingers[b][key], atol=1e-6)
-    up = sum(np.add(f["normal_force_n"], f["tangential_force_n"])[2] for f in fingers)
+    angle, force = turned_finger_mismatch(fingers)
+    assert angle <= 1e-7 and force <= 1e-6
+    up = fingers_lift(fingers)
     assert up == pytest.approx(-solids.net_weight(sc.bodies[0], sc)[2], rel=1e-4)
 
 

@@ -14,7 +14,7 @@ from trhbench.metrics import registry
 from trhbench.physics import bodies as solids
 from trhbench.reference import Reference
 from trhbench.run.simulate import simulate
-from trhbench.testing.grasp import force_balance_residual
+from trhbench.testing.grasp import fingers_lift, force_balance_residual, turned_finger_mismatch
 from trhbench.testing.scenarios import make
 
 pytest.importorskip("mujoco")
@@ -77,13 +77,10 @@ def test_the_chain_holds_the_sphere_of_hand_grasp_with_three_equal_fingers(runs)
     trace, m = runs["hand_grasp", "mujoco_chain"]
     assert m["held"] is True and m["held_ref"] is None and m["not_settled"] is None
     fingers = trace.final["fingers"]
-    turn = np.array([[-0.5, -np.sqrt(3) / 2, 0], [np.sqrt(3) / 2, -0.5, 0], [0, 0, 1]])  # +120 deg about z
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        # to the contact solve's tolerance (the turned bases are not exact in floats): measured 2.6e-9
-        assert fingers[a]["tip_angle_rad"] == pytest.approx(fingers[b]["tip_angle_rad"], rel=1e-7)
-        for key in ("normal_force_n", "tangential_force_n"):
-            assert np.allclose(turn @ np.asarray(fingers[a][key]), fingers[b][key], atol=1e-6)
-    up = sum(np.add(f["normal_force_n"], f["tangential_force_n"])[2] for f in fingers)
+    angle, force = turned_finger_mismatch(fingers)
+    # each finger the next one turned by 120 deg, to the contact solve's tolerance: measured 2.6e-9
+    assert angle <= 1e-7 and force <= 1e-6
+    up = fingers_lift(fingers)
     sc = spec.load("hand_grasp")
     assert up == pytest.approx(-solids.net_weight(sc.bodies[0], sc)[2], rel=1e-4)
 

@@ -15,7 +15,7 @@ from trhbench.metrics import grasp, registry
 from trhbench.physics import bodies as solids
 from trhbench.reference import Reference
 from trhbench.run.simulate import simulate
-from trhbench.testing.grasp import force_balance_residual
+from trhbench.testing.grasp import fingers_lift, force_balance_residual, turned_finger_mismatch
 from trhbench.testing.scenarios import make
 
 pytest.importorskip("pybullet")
@@ -83,13 +83,10 @@ def test_the_chain_holds_the_sphere_of_hand_grasp_with_three_equal_fingers():
     m = registry.compute(sc, trace.frames, trace.timing(), Reference(reference.static(sc)))
     assert m["held"] is True and m["held_ref"] is None and m["not_settled"] is None
     fingers = trace.final["fingers"]
-    turn = np.array([[-0.5, -np.sqrt(3) / 2, 0], [np.sqrt(3) / 2, -0.5, 0], [0, 0, 1]])  # +120 deg about z
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        # to rounding of the turned bases (measured 3e-9 in the tip angle, 1e-10 N)
-        assert fingers[a]["tip_angle_rad"] == pytest.approx(fingers[b]["tip_angle_rad"], rel=1e-7)
-        for key in ("normal_force_n", "tangential_force_n"):
-            assert np.allclose(turn @ np.asarray(fingers[a][key]), fingers[b][key], atol=1e-6)
-    up = sum(np.add(f["normal_force_n"], f["tangential_force_n"])[2] for f in fingers)
+    angle, force = turned_finger_mismatch(fingers)
+    # each finger the next one turned by 120 deg, to rounding (measured 3e-9 in the tip angle, 1e-10 N)
+    assert angle <= 1e-7 and force <= 1e-6
+    up = fingers_lift(fingers)
     weight = np.linalg.norm(solids.net_weight(sc.bodies[0], sc))
     assert up == pytest.approx(weight, rel=1e-6)
     assert force_balance_residual(trace.frames, sc) <= 1e-12 * weight

@@ -30,3 +30,24 @@ def force_balance_residual(frames: list[dict], scenario) -> float:
         residual = mass * (v[k + 1] - v[k]) / (t[k + 1] - t[k]) - (push[k + 1] + weight * (1 - share) + drag)
         worst = max(worst, float(np.max(np.abs(residual))))
     return worst
+
+
+def turned_finger_mismatch(fingers: list[dict]) -> tuple[float, float]:
+    """A grasp of n fingers evenly turned about z (hand_grasp): each finger against the next one's state
+    turned back by 360/n deg. Returns (largest relative tip-angle difference, largest force mismatch [N])."""
+    n = len(fingers)
+    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    angle, force = 0.0, 0.0
+    for a in range(n):
+        b = (a + 1) % n
+        ta, tb = fingers[a]["tip_angle_rad"], fingers[b]["tip_angle_rad"]
+        angle = max(angle, abs(ta - tb) / max(abs(ta), abs(tb), 1e-300))
+        for key in ("normal_force_n", "tangential_force_n"):
+            force = max(force, float(np.max(np.abs(turn @ np.asarray(fingers[a][key]) - fingers[b][key]))))
+    return angle, force
+
+
+def fingers_lift(fingers: list[dict]) -> float:
+    """The fingers' summed vertical (+z) force on the body [N]."""
+    return float(sum(np.add(f["normal_force_n"], f["tangential_force_n"])[2] for f in fingers))
