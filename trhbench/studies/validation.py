@@ -87,8 +87,9 @@ def summarise(records: list[dict]) -> dict:
             row["claims"] = {name: claim(backend, fam, name) for name in families.FAMILIES[fam].scored}
             row["declared_unsupported"] = declared_unsupported(backend, fam)
     # the families' and the registry's order, whatever order the records were merged in
-    return {fam: dict(sorted(out[fam].items(), key=lambda kv: _rank(list(registry.BACKENDS), kv[0])))
-            for fam in sorted(out, key=lambda f: _rank(list(families.FAMILIES), f))}
+    backends, fams = list(registry.BACKENDS), list(families.FAMILIES)
+    return {fam: dict(sorted(out[fam].items(), key=lambda kv: _rank(backends, kv[0])))
+            for fam in sorted(out, key=lambda f: _rank(fams, f))}
 
 
 def _rank(order: list[str], name: str) -> tuple:
